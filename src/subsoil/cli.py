@@ -1,0 +1,58 @@
+"""The ``subsoil`` command line: parse, call the library, print.
+
+Each sub-command lives in a module of :mod:`subsoil.commands` exposing ``register(subparsers)``; the
+module adds its parser and sets ``func(args) -> int``. Every error subsoil raises on purpose, and any
+missing file, becomes one line on stderr and exit status 2 — never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import SubsoilError
+
+__all__ = ["main", "COMMANDS"]
+
+#: Sub-command modules under subsoil.commands, in the order ``subsoil --help`` lists them.
+COMMANDS = ["config", "model"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's usage errors already exit 2; keep one line
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="subsoil", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"subsoil {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        importlib.import_module(f".commands.{name}", __package__).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except SubsoilError as exc:
+        print(f"subsoil {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file the user named cannot be read or written
+        name = f"{exc.filename}: " if exc.filename else ""
+        print(f"subsoil {args.command}: error: {name}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"subsoil {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sub-commands of the ``subsoil`` command line, one module each (see :mod:`subsoil.cli`)."""

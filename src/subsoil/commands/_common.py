@@ -1,0 +1,53 @@
+"""What every sub-command shares: JSON output and the preset options."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+__all__ = ["emit", "add_json", "add_preset", "to_jsonable", "progress"]
+
+
+def add_json(parser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+
+
+def add_preset(parser, default: str = "nh8160-subsoiler") -> None:
+    parser.add_argument("--preset", default=default, metavar="NAME|FILE",
+                        help=f"machine preset name or TOML file (default {default})")
+
+
+def to_jsonable(obj: Any) -> Any:
+    """numpy scalars and arrays to plain JSON; non-finite floats to null."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def emit(args, obj: dict, text: str) -> None:
+    """Print ``obj`` as one JSON object with ``--json``, else the human ``text``."""
+    if getattr(args, "json", False):
+        json.dump(to_jsonable(obj), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+    else:
+        print(text)
+
+
+def progress(args, message: str) -> None:
+    """A progress line on stderr (kept off stdout so ``--json`` output stays one object)."""
+    print(message, file=sys.stderr, flush=True)

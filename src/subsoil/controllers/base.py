@@ -1,0 +1,45 @@
+"""The one interface every run-time depth controller has.
+
+Conventions (shared by the simulator, the real-time loop and the replay backend):
+
+- ``measurement`` and ``setpoint`` are working depths in metres, positive below the soil surface.
+- The command is the hitch set-point voltage (V), within the controller's limits.
+- Design models give tool *height* per volt (m/V, up), so a controller designed as
+  ``u = C(s) (r - y)`` on height acts on the depth error with the sign flipped::
+
+      r - y = (surface - d_ref) - (surface - d_meas) = d_meas - d_ref
+
+  and the command is ``v = v_nominal + u``.
+- Controllers never read a clock: ``dt`` (s) is passed to every step, so tests drive time by hand.
+- Inputs may be scalars or arrays with a leading batch axis (many fields simulated at once); the
+  command has the same shape.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["Controller", "depth_error"]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the simulator and the real-time loop call."""
+
+    #: Sample rate the controller was designed for (Hz).
+    fs: float
+
+    def step(self, measurement: np.ndarray | float, setpoint: np.ndarray | float, dt: float) -> np.ndarray:
+        """Advance by ``dt`` seconds with the latest measured depth; return the command (V)."""
+        ...
+
+    def reset(self) -> None:
+        """Return to the state at construction (integrators and filters at rest)."""
+        ...
+
+
+def depth_error(measurement: np.ndarray | float, setpoint: np.ndarray | float) -> np.ndarray:
+    """Error in the design model's height convention: ``d_meas - d_ref`` (m)."""
+    return np.asarray(measurement, float) - np.asarray(setpoint, float)

@@ -1,0 +1,1 @@
+"""Backends of the real-time loop: simulated twin, ISOBUS over CAN, replay."""

@@ -1,0 +1,157 @@
+"""Thin helpers over python-control: model JSON <-> TransferFunction, and readable factored forms.
+
+Model JSON (architecture.md) is the file a user keeps between commands::
+
+    {"kind": "tf", "num": [...], "den": [...], "dt": 0, "input": "V", "output": "m", "meta": {...}}
+
+Coefficients are highest power first, as in python-control; ``dt`` is 0 for continuous time or the
+sample time in seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from .errors import DataError
+
+__all__ = [
+    "to_json", "from_json", "load_model", "save_model", "factored", "poles_list", "dc_gain", "siso_tf", "coefficients",
+]
+
+
+def _coeffs(value: Any, key: str, where: str) -> list[float]:
+    if not isinstance(value, list) or not value:
+        raise DataError(f"{where}: '{key}' must be a non-empty list of numbers")
+    try:
+        out = [float(v) for v in value]
+    except (TypeError, ValueError):
+        raise DataError(f"{where}: '{key}' must be a list of numbers") from None
+    if not all(math.isfinite(v) for v in out):
+        raise DataError(f"{where}: '{key}' has a non-finite coefficient")
+    return out
+
+
+def coefficients(sys: Any, rtol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Numerator and denominator of a SISO system, with round-off leading terms removed.
+
+    A state-space to transfer-function conversion leaves numerator terms of order 1e-14 in front of
+    the real ones (spurious zeros at 1e13); any leading coefficient below ``rtol`` times the largest
+    is dropped.
+    """
+    tf = control.tf(sys)
+    num = np.atleast_1d(np.squeeze(tf.num[0][0])).astype(float)
+    den = np.atleast_1d(np.squeeze(tf.den[0][0])).astype(float)
+    scale = max(np.max(np.abs(num)), np.finfo(float).tiny)
+    first = np.flatnonzero(np.abs(num) > rtol * scale)
+    num = num[first[0]:] if first.size else np.zeros(1)
+    return num, den
+
+
+def siso_tf(sys: Any) -> control.TransferFunction:
+    """SISO TransferFunction of ``sys`` with the round-off of :func:`coefficients` removed."""
+    num, den = coefficients(sys)
+    return control.tf(num, den, control.tf(sys).dt)
+
+
+def to_json(sys: Any, *, input: str = "V", output: str = "m", meta: dict | None = None) -> dict:
+    """Model JSON of a SISO LTI system (a StateSpace is converted to its transfer function)."""
+    tf = control.tf(sys)
+    if tf.ninputs != 1 or tf.noutputs != 1:
+        raise DataError(f"model JSON holds one input and one output, got {tf.ninputs}x{tf.noutputs}")
+    num, den = coefficients(tf)
+    return {
+        "kind": "tf",
+        "num": num.tolist(),
+        "den": den.tolist(),
+        "dt": float(tf.dt) if tf.dt not in (None, True) else 0.0,
+        "input": input,
+        "output": output,
+        "meta": dict(meta or {}),
+    }
+
+
+def from_json(obj: Any, where: str = "model") -> control.TransferFunction:
+    """TransferFunction from a model JSON object, checked field by field."""
+    if not isinstance(obj, dict):
+        raise DataError(f"{where}: a model JSON object is expected")
+    if obj.get("kind") != "tf":
+        raise DataError(f"{where}: 'kind' must be \"tf\", got {obj.get('kind')!r}")
+    num = _coeffs(obj.get("num"), "num", where)
+    den = _coeffs(obj.get("den"), "den", where)
+    if den[0] == 0.0:
+        raise DataError(f"{where}: leading coefficient of 'den' is zero")
+    if len(num) > len(den):
+        raise DataError(f"{where}: improper model (numerator order above denominator order)")
+    dt = obj.get("dt", 0)
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or dt < 0 or not math.isfinite(dt):
+        raise DataError(f"{where}: 'dt' must be 0 (continuous) or a positive sample time in s")
+    return control.tf(num, den, float(dt) if dt else 0)
+
+
+def load_model(path: str | Path) -> tuple[control.TransferFunction, dict]:
+    """Read a model JSON file; return the TransferFunction and the raw object."""
+    path = Path(path)
+    try:
+        obj = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such model file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DataError(f"{path}: not a JSON file ({exc.__class__.__name__})") from None
+    return from_json(obj, str(path)), obj
+
+
+def save_model(path: str | Path, obj: dict) -> None:
+    """Write a model (or controller) JSON object."""
+    Path(path).write_text(json.dumps(obj, indent=2) + "\n")
+
+
+def poles_list(sys: Any) -> list[list[float]]:
+    """Poles as ``[real, imag]`` pairs, sorted by magnitude (JSON friendly)."""
+    p = sorted(np.atleast_1d(control.poles(sys)), key=lambda c: (abs(c), c.imag))
+    return [[float(c.real), float(c.imag)] for c in p]
+
+
+def dc_gain(sys: Any) -> float:
+    """Static gain as a float (python-control returns a 0-d array or complex)."""
+    return float(np.real(control.dcgain(sys)))
+
+
+def _factor(roots: np.ndarray, var: str, tol: float = 1e-9) -> str:
+    """Readable product of real first-order and complex second-order factors."""
+    parts = []
+    done = np.zeros(len(roots), bool)
+    for i, r in enumerate(roots):
+        if done[i]:
+            continue
+        done[i] = True
+        if abs(r.imag) <= tol * max(1.0, abs(r)):
+            if abs(r) <= tol:
+                parts.append(var)
+            else:
+                parts.append(f"({var} {'+' if -r.real >= 0 else '-'} {abs(r.real):.4g})")
+        else:
+            # pair with its conjugate: (s - r)(s - r*) = s^2 - 2 Re(r) s + |r|^2
+            j = next(k for k in range(i + 1, len(roots)) if not done[k] and abs(roots[k] - r.conjugate()) < 1e-6 * abs(r))
+            done[j] = True
+            b, c = -2 * r.real, abs(r) ** 2
+            parts.append(f"({var}^2 {'+' if b >= 0 else '-'} {abs(b):.4g} {var} + {c:.4g})")
+    return " ".join(parts) if parts else "1"
+
+
+def factored(sys: Any) -> str:
+    """``k (s + a)(s^2 + b s + c) / (...)`` form of a SISO transfer function."""
+    var = "z" if control.tf(sys).isdtime(strict=True) else "s"
+    num, den = coefficients(sys)
+    k = num[0] / den[0]
+    zeros = np.roots(num) if len(num) > 1 else np.array([])
+    poles = np.roots(den) if len(den) > 1 else np.array([])
+    top = _factor(zeros, var)
+    bottom = _factor(poles, var)
+    top = f"{k:.4g}" if top == "1" else f"{k:.4g} {top}"
+    return f"{top} / {bottom}"

@@ -1,0 +1,61 @@
+"""The machine preset: tractor, hitch, implement and sensors, loaded and validated as one object.
+
+Each section of the TOML file is one field of :class:`Machine`, typed by the schema dataclass of the
+module that uses it; adding a section means adding a field here and a table to the presets.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+
+from .config import build, param, read_preset
+from .errors import ConfigError
+from .plant.hitch import Hitch, HitchParams
+from .plant.tractor import Tractor, TractorParams
+
+__all__ = ["ModelParams", "Machine", "load_machine", "DEFAULT_MACHINE"]
+
+DEFAULT_MACHINE = "nh8160-subsoiler"
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Section ``[model]``: how the combined model is reduced and described."""
+
+    cancel_tolerance: float = param("1", gt=0, lt=1)
+    rigid_body_tolerance: float = param("dB", gt=0)
+    identification_band_max: float = param("Hz", gt=0)
+
+
+@dataclass(frozen=True)
+class Machine:
+    """Everything a machine preset holds. Build with :func:`load_machine`."""
+
+    hitch: HitchParams
+    tractor: TractorParams
+    model: ModelParams
+
+    def hitch_model(self) -> Hitch:
+        return Hitch(self.hitch)
+
+    def tractor_model(self) -> Tractor:
+        return Tractor(self.tractor)
+
+
+def load_machine(preset: str | Path = DEFAULT_MACHINE) -> Machine:
+    """Load and validate a machine preset by shipped name or TOML path."""
+    table, where = read_preset("machine", preset)
+    hints = typing.get_type_hints(Machine)
+    names = [f.name for f in dataclasses.fields(Machine)]
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        raise ConfigError(f"{where}: unknown section '[{unknown[0]}]'")
+    sections = {}
+    for name in names:
+        if name not in table:
+            raise ConfigError(f"{where}: missing section '[{name}]'")
+        sections[name] = build(hints[name], table[name], where=where, section=name)
+    return Machine(**sections)

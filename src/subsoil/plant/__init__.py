@@ -1,0 +1,1 @@
+"""The physical world, simulated: hitch, tractor, field surfaces and soil."""

@@ -1,0 +1,1 @@
+"""Crash-safe run logs (SQLite) and their export."""

@@ -1,0 +1,1 @@
+"""Depth, draught and position sensors of the machine, simulated."""

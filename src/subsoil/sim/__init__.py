@@ -1,0 +1,1 @@
+"""The fixed-step closed-loop simulator, its scenarios and the depth metrics."""

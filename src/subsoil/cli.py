@@ -1,7 +1,8 @@
 """The ``subsoil`` command line: parse, call the library, print.
 
 Each sub-command lives in a module of :mod:`subsoil.commands` exposing ``register(subparsers)``; the
-module adds its parser and sets ``func(args) -> int``. Every error subsoil raises on purpose, and any
+module adds its parser and sets ``func(args) -> int``. Modules are found by listing the package, so
+adding a command never edits this file. Every error subsoil raises on purpose, and any
 missing file, becomes one line on stderr and exit status 2 — never a traceback.
 """
 
@@ -9,15 +10,20 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import pkgutil
 import sys
 
 from . import __version__
 from .errors import SubsoilError
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "command_modules"]
 
-#: Sub-command modules under subsoil.commands, in the order ``subsoil --help`` lists them.
-COMMANDS = ["config", "model"]
+
+def command_modules() -> list[str]:
+    """Names of the sub-command modules (``subsoil.commands.*`` not starting with an underscore)."""
+    from . import commands
+
+    return sorted(m.name for m in pkgutil.iter_modules(commands.__path__) if not m.name.startswith("_"))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="subsoil", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"subsoil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
+    for name in command_modules():
         importlib.import_module(f".commands.{name}", __package__).register(sub)
     return parser
 

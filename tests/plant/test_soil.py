@@ -1,0 +1,68 @@
+"""Soil of the twin: random-field statistics, depth profile, draught and vertical force."""
+
+import tomllib
+from dataclasses import replace
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from subsoil.config import build
+from subsoil.errors import ConfigError
+from subsoil.plant.soil import (SoilParams, bulk_density_at_depth, draught_n, realise_soil,
+                                realise_soil_grid, vertical_force_n)
+
+
+@pytest.fixture(scope="module")
+def soil():
+    text = (resources.files("subsoil") / "presets" / "compaction" / "survey.toml").read_bytes()
+    return build(SoilParams, tomllib.loads(text.decode())["soil"], where="survey", section="soil")
+
+
+def test_point_statistics(soil):
+    # many independent realisations at two distant points: mean and sd of the preset
+    rng = np.random.default_rng(0)
+    rho, w = realise_soil(soil, np.array([0.0, 500.0]), batch=400, rng=rng)
+    # standard error of a mean of 800 draws: sd/sqrt(800) ~ 0.003 Mg m^-3; 4 sigma
+    assert rho.mean() == pytest.approx(soil.bulk_density_mean, abs=4 * soil.bulk_density_sd / np.sqrt(800))
+    assert rho.std() == pytest.approx(soil.bulk_density_sd, rel=0.12)
+    assert w.mean() == pytest.approx(soil.moisture_mean, abs=4 * soil.moisture_sd / np.sqrt(800))
+
+
+def test_correlation_length(soil):
+    # Gaussian covariance with integral scale L: rho(r) = exp(-pi/4 (r/L)^2); at r = L -> 0.456
+    rng = np.random.default_rng(1)
+    L = soil.bulk_density_corr_length
+    rho, _ = realise_soil(soil, np.array([0.0, L]), batch=600, rng=rng)
+    r = np.corrcoef(rho[:, 0], rho[:, 1])[0, 1]
+    assert r == pytest.approx(np.exp(-np.pi / 4), abs=0.1)
+
+
+def test_2d_and_grid_shapes(soil):
+    rng = np.random.default_rng(2)
+    rho, w = realise_soil(soil, np.arange(5.0), np.arange(5.0), batch=3, rng=rng)
+    assert rho.shape == w.shape == (3, 5)
+    rho, w = realise_soil_grid(soil, np.arange(10.0), np.arange(4.0), rng=rng)
+    assert rho.shape == (4, 10)
+
+
+def test_zero_variance_gives_mean(soil):
+    flat = replace(soil, bulk_density_sd=0.0)
+    rho, _ = realise_soil(flat, np.linspace(0, 10, 7), batch=2, rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(rho, soil.bulk_density_mean)
+
+
+def test_draught_closed_form(soil):
+    # at the reference depth rho(d) = rho_ref; illustrative model gives 2.4975 kN at (1.5, 15 %, 15 cm)
+    assert draught_n(soil, 1.5, 15.0, soil.reference_depth) == pytest.approx(2497.5)
+    # 5 cm deeper: rho + 0.5*0.05 = 1.525; D = -6 + 7.625 - 1.5 + 0.0111*400 = 4.565 kN
+    assert bulk_density_at_depth(soil, 1.5, 0.20) == pytest.approx(1.525)
+    assert draught_n(soil, 1.5, 15.0, 0.20) == pytest.approx(4565.0)
+    # out of the soil: no draught
+    np.testing.assert_array_equal(draught_n(soil, 1.5, 15.0, np.array([0.0, -0.02, 0.01])), 0.0)
+    assert vertical_force_n(np.array([1000.0]), soil)[0] == pytest.approx(300.0)
+
+
+def test_moisture_sd_check(soil):
+    with pytest.raises(ConfigError, match="moisture_sd"):
+        replace(soil, moisture_sd=20.0)

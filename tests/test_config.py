@@ -1,0 +1,72 @@
+"""Bad configuration gives the documented error and message."""
+
+import re
+import tomllib
+from importlib import resources
+
+import pytest
+
+from subsoil.cli import main
+from subsoil.errors import ConfigError
+from subsoil.machine import load_machine
+
+
+def _preset_text() -> str:
+    return (resources.files("subsoil") / "presets/machines/nh8160-subsoiler.toml").read_text()
+
+
+def _write(tmp_path, text):
+    path = tmp_path / "machine.toml"
+    path.write_text(text)
+    return path
+
+
+CASES = [
+    # (edit of the shipped preset, message regex)
+    (lambda t: t.replace('mass = { value = 5500.0, unit = "kg", source = "reconstructed", note = "whole machine; gives 2.64/2.87 Hz" }\n', ""),
+     r"missing key 'tractor\.mass'"),
+    (lambda t: t.replace("value = 5500.0", 'value = "heavy"'), r"'tractor\.mass': expected a number, got str 'heavy'"),
+    (lambda t: t.replace("value = 5500.0", "value = -5500.0"), r"'tractor\.mass': must be > 0, got -5500"),
+    (lambda t: t.replace('unit = "kg", source = "reconstructed", note = "whole', 'unit = "t", source = "reconstructed", note = "whole'),
+     r"'tractor\.mass' must be in 'kg', got 't'"),
+    (lambda t: t.replace("tau = {", "tua = {"), r"unknown key 'hitch\.tua' \(did you mean 'tau'\?\)"),
+    (lambda t: t.replace('tau = { value = 5.128, unit = "1/s", source = "reconstructed"', 'tau = { value = 5.128, unit = "1/s", source = "folklore"'),
+     r"'hitch\.tau' needs a source"),
+    (lambda t: t.replace("[model]", "[modle]"), r"unknown section '\[modle\]'"),
+    (lambda t: t.replace('v_nominal = { value = 5.0', 'v_nominal = { value = 12.0'), r"need v_min < v_nominal < v_max"),
+    (lambda t: t + "\n[broken\n", r"not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("edit, message", CASES)
+def test_bad_machine_preset(tmp_path, edit, message):
+    path = _write(tmp_path, edit(_preset_text()))
+    with pytest.raises(ConfigError, match=message) as info:
+        load_machine(path)
+    assert str(path) in str(info.value), "the message names the file"
+    assert isinstance(info.value, ValueError)
+
+
+def test_unknown_preset_lists_the_known_ones():
+    with pytest.raises(ConfigError, match=r"unknown machine preset 'nope' \(available: .*nh8160-subsoiler"):
+        load_machine("nope")
+
+
+def test_cli_turns_config_errors_into_one_line(tmp_path, capsys):
+    path = _write(tmp_path, _preset_text().replace("value = 5500.0", "value = -1.0"))
+    assert main(["model", "--preset", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(r"^subsoil model: error: .*must be > 0", err)
+
+
+def test_every_shipped_parameter_has_unit_and_source():
+    table = tomllib.loads(_preset_text())
+    for section, entries in table.items():
+        for key, entry in entries.items():
+            assert {"value", "unit", "source"} <= set(entry), f"{section}.{key}"
+
+
+def test_config_show_prints_sources(capsys):
+    assert main(["config", "show"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"tractor\.mass\s+5500\s+kg\s+reconstructed", out)

@@ -1,5 +1,7 @@
 """Draught model: closed-form values, exact inversion, term parsing and preset checks."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -49,7 +51,7 @@ def test_parse_term(text, powers, unit):
     ("d^x", "unknown factor 'd^x'"),
 ])
 def test_bad_terms(text, msg):
-    with pytest.raises(ConfigError, match=msg):
+    with pytest.raises(ConfigError, match=re.escape(msg)):
         parse_term(text)
 
 

@@ -1,0 +1,194 @@
+"""The soil of the twin: bulk-density and moisture fields, draught and vertical force on the tine.
+
+Section ``[soil]`` of a field preset. Dry bulk density at the reference depth and moisture are
+independent stationary Gaussian random fields (GSTools ``SRF``) with the given mean, standard deviation
+and correlation length. The correlation length is the *integral scale* of the covariance, which is what
+GSTools calls ``len_scale`` for both its ``Gaussian`` and ``Exponential`` models.
+
+Bulk density changes with depth along a linear profile (a plough pan makes it denser lower down)::
+
+    rho(d) = rho_ref + g (d - d_ref)        g = bulk_density_depth_gradient [Mg m^-3 per m]
+
+The draught on the tine is the field's draught model (:mod:`subsoil.compaction.model`) at the actual
+depth and the density *at that depth*; it cannot pull the tine forward, so it is clipped at zero when
+the tine is (nearly) out of the soil. The vertical soil force is a fixed fraction of the draught and
+pushes the tine down (the sign convention of ``f_s`` in :mod:`subsoil.plant.tractor`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import gstools as gs
+import numpy as np
+
+from ..config import param
+from ..errors import ConfigError, DataError
+
+__all__ = [
+    "SoilParams",
+    "COVARIANCES",
+    "realise_soil",
+    "realise_soil_grid",
+    "bulk_density_at_depth",
+    "draught_n",
+    "vertical_force_n",
+    "soil_draught_model",
+    "N_PER_KN",
+]
+
+#: Covariance models a preset may name (GSTools classes).
+COVARIANCES = ("gaussian", "exponential")
+N_PER_KN = 1000.0
+_GS_MODELS = {"gaussian": gs.Gaussian, "exponential": gs.Exponential}
+_SEED_SPAN = 2**31 - 1  # GSTools seeds are non-negative 32-bit integers
+
+
+@dataclass(frozen=True)
+class SoilParams:
+    """Soil of a field (section ``[soil]`` of a field preset)."""
+
+    bulk_density_mean: float = param("Mg/m^3", gt=0, doc="mean dry bulk density at the reference depth")
+    bulk_density_sd: float = param("Mg/m^3", ge=0, doc="standard deviation of dry bulk density")
+    bulk_density_corr_length: float = param("m", gt=0, doc="integral scale of the bulk-density field")
+    bulk_density_depth_gradient: float = param("Mg/m^3/m", doc="change of bulk density per metre deeper")
+    reference_depth: float = param("m", gt=0, doc="depth at which the bulk-density field is defined")
+    moisture_mean: float = param("%", gt=0, lt=100, doc="mean gravimetric moisture content")
+    moisture_sd: float = param("%", ge=0, doc="standard deviation of moisture content")
+    moisture_corr_length: float = param("m", gt=0, doc="integral scale of the moisture field")
+    covariance: str = param("", choices=COVARIANCES, doc="covariance model of both fields")
+    draught_model: str = param("", doc="compaction preset (or TOML path) with the soil's true draught model")
+    vertical_force_fraction: float = param("1", ge=0, doc="vertical soil force on the tine / draught")
+    load_cell_noise: float = param("1", ge=0, lt=1, doc="relative standard deviation of the draught load cell")
+    moisture_sensor_noise: float = param("%", ge=0, doc="standard deviation of the NIR moisture sensor")
+
+    def __post_init__(self) -> None:
+        if self.moisture_sd >= self.moisture_mean:
+            raise ConfigError(f"soil: moisture_sd ({self.moisture_sd:g} %) must be below moisture_mean")
+
+
+@lru_cache(maxsize=16)
+def _load_model(name: str):
+    from ..compaction.model import load_draught_model  # noqa: PLC0415 (compaction imports plant lazily)
+
+    return load_draught_model(name)
+
+
+def soil_draught_model(soil: SoilParams):
+    """The :class:`~subsoil.compaction.model.DraughtModel` that is the soil's truth."""
+    return _load_model(soil.draught_model)
+
+
+def _seeds(rng: np.random.Generator, n: int) -> list[int]:
+    return [int(s) for s in rng.integers(0, _SEED_SPAN, size=n)]
+
+
+def _field(soil: SoilParams, which: str, dim: int) -> tuple[gs.CovModel, float]:
+    mean, sd, length = {
+        "rho": (soil.bulk_density_mean, soil.bulk_density_sd, soil.bulk_density_corr_length),
+        "w": (soil.moisture_mean, soil.moisture_sd, soil.moisture_corr_length),
+    }[which]
+    return _GS_MODELS[soil.covariance](dim=dim, var=sd**2, len_scale=length), mean
+
+
+def _draw(soil: SoilParams, which: str, pos: tuple, mesh_type: str, seed: int) -> np.ndarray:
+    model, mean = _field(soil, which, len(pos))
+    if model.var == 0.0:
+        shape = tuple(len(p) for p in pos) if mesh_type == "structured" else np.shape(pos[0])
+        return np.full(shape, mean)
+    srf = gs.SRF(model, mean=mean, seed=seed)
+    return np.asarray(srf(pos, mesh_type=mesh_type), float)
+
+
+def _check_rng(rng) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError("rng must be a numpy.random.Generator (np.random.default_rng(seed))")
+    return rng
+
+
+def realise_soil(soil: SoilParams, x_m, y_m=None, *, batch: int = 1,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Random bulk density at the reference depth and moisture at points, one realisation per row.
+
+    Parameters
+    ----------
+    soil : SoilParams
+    x_m : array_like, shape (n,)
+        Positions along a pass [m] (1-D), or easting-like coordinates with ``y_m``.
+    y_m : array_like, shape (n,), optional
+        Second coordinate [m]; when given the fields are 2-D and sampled at ``(x_m, y_m)``.
+    batch : int
+        Independent realisations (e.g. one per simulated pass).
+    rng : numpy.random.Generator
+        Source of the GSTools seeds, so one generator reproduces a whole study.
+
+    Returns
+    -------
+    rho : ndarray, shape (batch, n)
+        Dry bulk density at ``soil.reference_depth`` [Mg m^-3].
+    moisture : ndarray, shape (batch, n)
+        Gravimetric moisture [%], clipped at zero.
+    """
+    rng = _check_rng(rng)
+    x = np.asarray(x_m, float).ravel()
+    if not np.all(np.isfinite(x)):
+        raise DataError("realise_soil: x_m must be finite")
+    if y_m is None:
+        pos: tuple = (x,)
+    else:
+        y = np.asarray(y_m, float).ravel()
+        if y.shape != x.shape or not np.all(np.isfinite(y)):
+            raise DataError("realise_soil: y_m must be finite and the same length as x_m")
+        pos = (x, y)
+    if int(batch) < 1:
+        raise ValueError(f"batch must be >= 1, got {batch}")
+    rho = np.empty((int(batch), x.size))
+    w = np.empty_like(rho)
+    for i, (s_rho, s_w) in enumerate(zip(_seeds(rng, batch), _seeds(rng, batch))):
+        rho[i] = _draw(soil, "rho", pos, "unstructured", s_rho)
+        w[i] = _draw(soil, "w", pos, "unstructured", s_w)
+    return rho, np.maximum(w, 0.0)
+
+
+def realise_soil_grid(soil: SoilParams, x_m, y_m, *, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One 2-D realisation on the structured grid ``x_m`` (nx,) by ``y_m`` (ny,): arrays ``(ny, nx)``.
+
+    Returns bulk density at the reference depth [Mg m^-3] and moisture [%] (clipped at zero), indexed
+    ``[iy, ix]`` like an image with rows along y.
+    """
+    rng = _check_rng(rng)
+    x = np.asarray(x_m, float).ravel()
+    y = np.asarray(y_m, float).ravel()
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise DataError("realise_soil_grid: coordinates must be finite")
+    s_rho, s_w = _seeds(rng, 2)
+    # GSTools' structured output is indexed [ix, iy]; transpose to [iy, ix]
+    rho = _draw(soil, "rho", (x, y), "structured", s_rho).T
+    w = _draw(soil, "w", (x, y), "structured", s_w).T
+    return rho, np.maximum(w, 0.0)
+
+
+def bulk_density_at_depth(soil: SoilParams, rho_ref, depth_m) -> np.ndarray:
+    """Dry bulk density [Mg m^-3] at ``depth_m`` [m] from its value ``rho_ref`` at the reference depth."""
+    return np.asarray(rho_ref, float) + soil.bulk_density_depth_gradient * (
+        np.asarray(depth_m, float) - soil.reference_depth
+    )
+
+
+def draught_n(soil: SoilParams, rho_ref, moisture_pct, depth_m) -> np.ndarray:
+    """True draught on the tine [N] at the actual depth ``depth_m`` [m] (arrays broadcast).
+
+    ``rho_ref`` is bulk density at the reference depth (what :func:`realise_soil` returns); the density
+    at the working depth follows the preset's depth gradient. Non-positive depth (tine out of the
+    soil) and regression values below zero give zero draught.
+    """
+    depth = np.asarray(depth_m, float)
+    rho = bulk_density_at_depth(soil, rho_ref, depth)
+    kn = soil_draught_model(soil).draught_kn(rho, moisture_pct, depth)
+    return np.where(depth > 0.0, np.maximum(kn, 0.0), 0.0) * N_PER_KN
+
+
+def vertical_force_n(draught: np.ndarray, soil: SoilParams) -> np.ndarray:
+    """Vertical soil force on the tine [N], positive down (``f_s`` of the tractor model)."""
+    return soil.vertical_force_fraction * np.asarray(draught, float)

@@ -1,0 +1,47 @@
+"""``subsoil log export``: a run log's cycles to CSV, Parquet or GeoPackage; ``subsoil log show``: its summary."""
+
+from __future__ import annotations
+
+from ..runlog import FORMATS, RunLogReader, export_log
+from ._common import add_json, emit
+
+
+def register(sub) -> None:
+    p = sub.add_parser("log", help="inspect and export run logs (SQLite)")
+    verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True, parser_class=type(p))
+    ex = verbs.add_parser("export", help="write the cycles of a run log as CSV, Parquet or GeoPackage")
+    ex.add_argument("log", metavar="LOG", help="run log file (.sqlite)")
+    ex.add_argument("--format", choices=FORMATS, required=True, help="output format")
+    ex.add_argument("--out", required=True, metavar="FILE", help="output file")
+    add_json(ex)
+    ex.set_defaults(func=run_export)
+    show = verbs.add_parser("show", help="print a run log's meta, cycle count, faults and GNSS count")
+    show.add_argument("log", metavar="LOG")
+    add_json(show)
+    show.set_defaults(func=run_show)
+
+
+def run_export(args) -> int:
+    summary = export_log(args.log, args.out, args.format)
+    text = f"{summary['rows']} cycles of {args.log} -> {args.out} ({args.format})"
+    if "placed" in summary:
+        text += f"; {summary['placed']} placed on GNSS positions, CRS {summary['crs']}"
+    emit(args, summary, text)
+    return 0
+
+
+def run_show(args) -> int:
+    with RunLogReader(args.log) as r:
+        meta, n, faults, n_nmea = r.meta, len(r), r.faults(), len(r.nmea())
+        t = r.cycles(["t_s"])["t_s"]
+    duration = float(t[-1] - t[0]) if t.size else 0.0
+    obj = {"log": args.log, "meta": meta, "cycles": n, "duration_s": duration, "nmea": n_nmea, "faults": faults}
+    lines = [f"run log {args.log} (schema {meta['schema_version']}, subsoil {meta['subsoil_version']})",
+             f"started {meta['start_time']}, machine preset {meta['machine_preset'] or '-'}",
+             f"controller {(meta['controller'] or {}).get('type', 'none')}",
+             f"{n} cycles over {duration:.2f} s, {n_nmea} NMEA sentences, {len(faults)} faults"]
+    for f in faults:
+        cleared = "active" if f["cleared_t_s"] is None else f"cleared at {f['cleared_t_s']:.3f} s"
+        lines.append(f"  fault {f['kind']} at {f['t_s']:.3f} s: {f['reason']} ({cleared})")
+    emit(args, obj, "\n".join(lines))
+    return 0

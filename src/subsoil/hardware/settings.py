@@ -1,0 +1,107 @@
+"""Real-time settings: loop timing, safety limits, ISOBUS mapping and log durability.
+
+Read from ``presets/realtime/<name>.toml`` (shipped) or a TOML file of the user's, one schema
+dataclass per section, validated by :func:`subsoil.config.build`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from ..config import build, param
+from ..errors import ConfigError
+
+__all__ = ["LoopSettings", "SafetySettings", "IsobusSettings", "LogSettings", "RealtimeSettings",
+           "load_realtime", "DEFAULT_REALTIME"]
+
+DEFAULT_REALTIME = "default"
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Section ``[loop]``."""
+
+    rate: float = param("Hz", gt=0, doc="control rate")
+    busy_wait: float = param("s", ge=0, doc="final part of each wait spent spinning instead of sleeping")
+    setpoint_depth: float = param("m", gt=0, doc="working depth set point")
+    sinkage_correction: float = param("m", ge=0, doc="mean wheel sinkage subtracted from frame height")
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """Section ``[safety]``: plausibility limits, watchdog and safe state."""
+
+    safe_state: str = param("", choices=("hold", "raise"), doc="what the hitch does on a fault")
+    depth_min: float = param("m", doc="lowest plausible measured depth")
+    depth_max: float = param("m", doc="highest plausible measured depth")
+    lvdt_min: float = param("V", doc="lowest plausible LVDT voltage")
+    lvdt_max: float = param("V", doc="highest plausible LVDT voltage")
+    max_depth_rate: float = param("m/s", gt=0, doc="fastest plausible change of measured depth")
+    stuck_time: float = param("s", gt=0, doc="unchanged reading for this long is a stuck sensor")
+    stuck_tolerance: float = param("V", ge=0, doc="a change at or below this counts as none")
+    watchdog_timeout: float = param("s", gt=0, doc="no fresh sensor data for this long is a fault")
+    clear_time: float = param("s", ge=0, doc="a cause must stay absent this long before recovery")
+    raise_command: float = param("V", doc="command that fully raises the hitch")
+
+    def __post_init__(self) -> None:
+        if not self.depth_min < self.depth_max:
+            raise ConfigError(f"safety: need depth_min < depth_max, got {self.depth_min:g}, {self.depth_max:g}")
+        if not self.lvdt_min < self.lvdt_max:
+            raise ConfigError(f"safety: need lvdt_min < lvdt_max, got {self.lvdt_min:g}, {self.lvdt_max:g}")
+
+
+@dataclass(frozen=True)
+class IsobusSettings:
+    """Section ``[isobus]``: J1939 addressing, timing and the volts <-> hitch percent mapping."""
+
+    command_period: float = param("s", gt=0, doc="period of the Rear Hitch Command")
+    status_timeout: float = param("s", gt=0, doc="oldest usable Rear Hitch Status")
+    source_address: int = param("1", ge=0, le=253, doc="our J1939 source address")
+    tractor_address: int = param("1", ge=0, le=253, doc="tractor ECU J1939 source address")
+    priority: int = param("1", ge=0, le=7, doc="J1939 priority")
+    volts_at_0_pct: float = param("V", doc="set-point volts at hitch position 0 %")
+    volts_at_100_pct: float = param("V", doc="set-point volts at hitch position 100 %")
+
+    def __post_init__(self) -> None:
+        if self.volts_at_0_pct == self.volts_at_100_pct:
+            raise ConfigError("isobus: volts_at_0_pct and volts_at_100_pct must differ")
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    """Section ``[log]``."""
+
+    commit_interval: float = param("s", gt=0, le=1.0, doc="longest time between log commits")
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """Everything a realtime preset holds."""
+
+    loop: LoopSettings
+    safety: SafetySettings
+    isobus: IsobusSettings
+    log: LogSettings
+
+
+def load_realtime(name_or_path: str | Path = DEFAULT_REALTIME) -> RealtimeSettings:
+    """Load a realtime preset by shipped name or TOML path."""
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text:
+        path = Path(text)
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such realtime preset file")
+        where, data = str(path), path.read_bytes()
+    else:
+        res = resources.files("subsoil") / "presets" / "realtime" / f"{text}.toml"
+        if not res.is_file():
+            raise ConfigError(f"unknown realtime preset '{text}'")
+        where, data = f"realtime preset '{text}'", res.read_bytes()
+    try:
+        table = tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    return build(RealtimeSettings, table, where=where)

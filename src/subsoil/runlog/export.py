@@ -1,0 +1,111 @@
+"""Export a run log's cycles to CSV, Parquet or GeoPackage.
+
+CSV and Parquet hold every cycle with the columns of :data:`~subsoil.runlog.schema.CYCLE_COLUMNS`
+(empty cell / null where NULL); Parquet also carries the log's meta in its schema metadata. The
+GeoPackage holds one point per cycle inside the GNSS span (UTM of the first fix), with the cycle
+columns plus ``lat_deg``, ``lon_deg``; a log without GNSS is refused with a clear message.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from .gnss import parse_fixes, place_cycles
+from .reader import RunLogReader
+from .schema import CYCLE_COLUMNS, CYCLE_TEXT
+
+__all__ = ["FORMATS", "export_log"]
+
+FORMATS = ("csv", "parquet", "gpkg")
+
+
+def export_log(log: str | Path, out: str | Path, fmt: str) -> dict:
+    """Write the cycles of ``log`` to ``out`` as ``fmt``; return a summary (rows, columns, ...)."""
+    if fmt not in FORMATS:
+        raise DataError(f"export format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    out = Path(out)
+    with RunLogReader(log) as reader:
+        cycles = reader.cycles()
+        meta = reader.meta
+        nmea = reader.nmea() if fmt == "gpkg" else []
+    summary = {"log": str(log), "out": str(out), "format": fmt, "rows": int(cycles["t_s"].size)}
+    if fmt == "csv":
+        _write_csv(out, cycles)
+    elif fmt == "parquet":
+        _write_parquet(out, cycles, meta)
+    else:
+        summary.update(_write_gpkg(out, cycles, nmea))
+    summary["columns"] = list(cycles) + (["lat_deg", "lon_deg"] if fmt == "gpkg" else [])
+    return summary
+
+
+def _write_csv(out: Path, cycles: dict[str, np.ndarray]) -> None:
+    cols = list(cycles)
+    n = cycles["t_s"].size
+    with out.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for i in range(n):
+            w.writerow([_cell(cycles[c][i]) for c in cols])
+
+
+def _cell(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, str):
+        return v
+    f = float(v)
+    return "" if math.isnan(f) else repr(f)  # repr: shortest text that reads back bit-identical
+
+
+def _arrow_columns(cycles: dict[str, np.ndarray]) -> dict:
+    import pyarrow as pa  # noqa: PLC0415
+
+    cols = {}
+    for c, v in cycles.items():
+        if c in CYCLE_TEXT:
+            cols[c] = pa.array(list(v), type=pa.string())
+        else:
+            cols[c] = pa.array(v, type=pa.float64(), mask=np.isnan(v))
+    return cols
+
+
+def _write_parquet(out: Path, cycles: dict[str, np.ndarray], meta: dict) -> None:
+    import pyarrow as pa  # noqa: PLC0415
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    table = pa.table(_arrow_columns(cycles))
+    table = table.replace_schema_metadata({"subsoil_runlog_meta": json.dumps(meta)})
+    pq.write_table(table, out)
+
+
+def _write_gpkg(out: Path, cycles: dict[str, np.ndarray], nmea: list) -> dict:
+    import pyogrio.raw  # noqa: PLC0415
+    import shapely  # noqa: PLC0415
+
+    if not nmea:
+        raise DataError("run log has no GNSS (no NMEA sentences): cannot write a GeoPackage; "
+                        "export csv or parquet instead")
+    placed = place_cycles(cycles["t_s"], parse_fixes(nmea))
+    keep = placed["index"]
+    if keep.size == 0:
+        raise DataError("run log has no cycles inside the GNSS time span: nothing to place on the map")
+    geom = shapely.to_wkb(shapely.points(placed["easting_m"], placed["northing_m"]))
+    fields, data = [], []
+    for c in CYCLE_COLUMNS:
+        v = cycles[c][keep]
+        fields.append(c)
+        data.append(np.array([x if x is not None else "" for x in v], dtype=object) if c in CYCLE_TEXT else v)
+    fields += ["lat_deg", "lon_deg"]
+    data += [placed["lat_deg"], placed["lon_deg"]]
+    if out.exists():
+        out.unlink()  # GDAL would add a layer to an existing GeoPackage rather than replace it
+    pyogrio.raw.write(str(out), geom, data, fields, layer="cycles", driver="GPKG", geometry_type="Point",
+                      crs=placed["crs"].to_wkt())
+    return {"placed": int(keep.size), "crs": placed["crs"].to_string()}

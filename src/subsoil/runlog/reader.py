@@ -1,0 +1,102 @@
+"""Reading a run log back: meta, cycles as numpy arrays, raw NMEA, faults, events."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import DataError
+from .schema import CYCLE_COLUMNS, CYCLE_TEXT, FORMAT, SCHEMA_VERSION
+
+__all__ = ["RunLogReader"]
+
+
+class RunLogReader:
+    """Open a run log read-only.
+
+    A missing file, a file that is not SQLite, an SQLite file that is not a subsoil run log, or a
+    log of a newer schema raises :class:`~subsoil.errors.DataError` with a one-line message. A log
+    whose writer was killed is read as far as its last commit (SQLite replays the WAL).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise DataError(f"{self.path}: no such run log")
+        try:
+            self._db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True)
+            version = self._db.execute("PRAGMA user_version").fetchone()[0]
+            names = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        except sqlite3.DatabaseError as exc:
+            raise DataError(f"{self.path}: not a subsoil run log ({exc})") from None
+        if not {"meta", "cycles", "nmea", "faults", "events"} <= names:
+            self._db.close()
+            raise DataError(f"{self.path}: not a subsoil run log (no subsoil tables)")
+        meta = dict(self._query("SELECT key, value FROM meta"))
+        if meta.get("format") != FORMAT:
+            self._db.close()
+            raise DataError(f"{self.path}: not a subsoil run log (meta format is {meta.get('format')!r})")
+        if version > SCHEMA_VERSION:
+            self._db.close()
+            raise DataError(f"{self.path}: run log schema {version} is newer than this subsoil reads "
+                            f"({SCHEMA_VERSION}); upgrade subsoil")
+        try:
+            meta["schema_version"] = int(meta["schema_version"])
+            meta["controller"] = json.loads(meta.get("controller", "null"))
+            meta["metadata"] = json.loads(meta.get("metadata", "{}"))
+        except (KeyError, ValueError) as exc:
+            self._db.close()
+            raise DataError(f"{self.path}: run log meta is damaged ({exc})") from None
+        self.meta: dict[str, Any] = meta
+
+    def _query(self, sql: str, params: tuple = ()) -> list[tuple]:
+        try:
+            return self._db.execute(sql, params).fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise DataError(f"{self.path}: run log is damaged ({exc})") from None
+
+    def __len__(self) -> int:
+        return int(self._query("SELECT COUNT(*) FROM cycles")[0][0])
+
+    def cycles(self, columns: list[str] | tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Cycle columns as arrays in logged order: numbers as float (NULL -> NaN), text as object."""
+        cols = list(CYCLE_COLUMNS) if columns is None else list(columns)
+        bad = [c for c in cols if c not in CYCLE_COLUMNS]
+        if bad:
+            raise DataError(f"run log has no cycle column '{bad[0]}'")
+        rows = self._query(f"SELECT {', '.join(cols)} FROM cycles ORDER BY id")
+        out: dict[str, np.ndarray] = {}
+        for i, c in enumerate(cols):
+            values = [r[i] for r in rows]
+            if c in CYCLE_TEXT:
+                out[c] = np.array(values, dtype=object)
+            else:
+                out[c] = np.array([np.nan if v is None else v for v in values], dtype=float)
+        return out
+
+    def nmea(self) -> list[tuple[float, str]]:
+        """Raw NMEA sentences as ``(t_s, sentence)`` in logged order."""
+        return [(float(t), s) for t, s in self._query("SELECT t_s, sentence FROM nmea ORDER BY id")]
+
+    def faults(self) -> list[dict[str, Any]]:
+        """Faults as dicts ``id, t_s, kind, reason, cleared_t_s`` (None while still active)."""
+        rows = self._query("SELECT id, t_s, kind, reason, cleared_t_s FROM faults ORDER BY id")
+        return [dict(zip(("id", "t_s", "kind", "reason", "cleared_t_s"), r)) for r in rows]
+
+    def events(self) -> list[dict[str, Any]]:
+        """Events as dicts ``t_s, kind, detail`` in logged order."""
+        rows = self._query("SELECT t_s, kind, detail FROM events ORDER BY id")
+        return [dict(zip(("t_s", "kind", "detail"), r)) for r in rows]
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> RunLogReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

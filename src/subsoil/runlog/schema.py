@@ -1,0 +1,64 @@
+"""The one run-log format of subsoil: an SQLite file, its tables and their columns.
+
+A run log is written by the real-time loop (``subsoil run``) and by the compaction survey, and read
+by ``subsoil map`` and the replay backend. Version ``SCHEMA_VERSION`` has these tables:
+
+``meta(key TEXT PRIMARY KEY, value TEXT)``
+    ``format`` (always ``subsoil-runlog``), ``schema_version``, ``subsoil_version``, ``start_time``
+    (ISO 8601 UTC), ``machine_preset``, ``controller`` (controller JSON or ``null``) and
+    ``metadata`` (free-form JSON object).
+``cycles``
+    one row per control cycle, columns :data:`CYCLE_COLUMNS` (SI units; NULL where not measured,
+    e.g. ``depth_true_m`` on a real tractor).
+``nmea(t_s, sentence)``
+    GNSS kept raw (one NMEA sentence per row, as received) and parsed when the log is read.
+``faults(id, t_s, kind, reason, cleared_t_s)``
+    every fault with the time it was raised and the time its cause cleared (NULL while active).
+``events(t_s, kind, detail)``
+    anything else worth knowing afterwards (mode changes, operator actions, start/stop); ``detail``
+    is text or JSON.
+
+``PRAGMA user_version`` holds the schema version too, so a reader can refuse a newer format before
+touching any table. Times ``t_s`` are seconds since the start of the run on the loop's clock.
+"""
+
+from __future__ import annotations
+
+__all__ = ["FORMAT", "SCHEMA_VERSION", "MODES", "CYCLE_COLUMNS", "CYCLE_TEXT", "SCHEMA_SQL"]
+
+FORMAT = "subsoil-runlog"
+SCHEMA_VERSION = 1
+
+#: Operating modes a cycle can be in.
+MODES = ("auto", "manual", "fault", "safe")
+
+#: ``cycles`` columns in order, with their SQL types. Units are in the names.
+CYCLE_COLUMNS: dict[str, str] = {
+    "t_s": "REAL NOT NULL",
+    "mode": "TEXT NOT NULL",
+    "setpoint_depth_m": "REAL",
+    "depth_measured_m": "REAL",
+    "depth_true_m": "REAL",
+    "lvdt_v": "REAL",
+    "ultrasonic_m": "REAL",
+    "command_v": "REAL",
+    "hitch_status_pct": "REAL",
+    "draught_n": "REAL",
+    "moisture_pct": "REAL",
+    "speed_m_s": "REAL",
+    "saturated": "INTEGER",  # 1 when the hitch reported a limit (anti-windup flag given to the controller)
+    "fault": "TEXT",
+}
+
+#: Columns holding text rather than numbers.
+CYCLE_TEXT = ("mode", "fault")
+
+SCHEMA_SQL = f"""
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE cycles (id INTEGER PRIMARY KEY, {", ".join(f"{k} {t}" for k, t in CYCLE_COLUMNS.items())});
+CREATE TABLE nmea (id INTEGER PRIMARY KEY, t_s REAL NOT NULL, sentence TEXT NOT NULL);
+CREATE TABLE faults (id INTEGER PRIMARY KEY, t_s REAL NOT NULL, kind TEXT NOT NULL, reason TEXT NOT NULL,
+                     cleared_t_s REAL);
+CREATE TABLE events (id INTEGER PRIMARY KEY, t_s REAL NOT NULL, kind TEXT NOT NULL, detail TEXT);
+PRAGMA user_version = {SCHEMA_VERSION};
+"""

@@ -1,0 +1,293 @@
+"""Periodic multisine excitation on the DFT grid, with crest-factor optimised phases.
+
+A multisine of period ``N`` samples at ``fs`` is a sum of cosines at DFT lines ``k`` (frequency
+``k fs / N``), so every period holds an integer number of cycles of each and the DFT of whole periods
+has no leakage::
+
+    x[n] = sum_k A_k cos(2 pi k n / N + phi_k)
+
+Kinds of line set over ``[f_min, f_max]`` (Pintelon & Schoukens 2001, ch. 5):
+
+* ``full``: every line in the band;
+* ``odd``: odd lines only, so even nonlinearities fall on even lines;
+* ``random-odd``: odd lines with one of every ``group_size`` consecutive odd lines left out at
+  random, so odd nonlinear distortion shows up at the unexcited odd lines (detection lines).
+
+Phases: Schroeder (closed form for a flat spectrum), random, or optimised for a low crest factor by
+iterative clipping followed by Lp-norm minimisation with increasing ``p`` (Guillaume et al. 1991).
+The rms of a multisine does not depend on its phases (Parseval), so minimising ``||x||_p`` for large
+``p`` minimises the peak and therefore the crest factor ``max|x| / rms(x)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..errors import SpecError
+
+__all__ = [
+    "KINDS",
+    "PHASES",
+    "Multisine",
+    "excitation_lines",
+    "schroeder_phases",
+    "synthesise",
+    "crest_factor",
+    "clip_phases",
+    "lp_phases",
+    "optimise_phases",
+    "design_multisine",
+]
+
+KINDS = ("full", "odd", "random-odd")
+PHASES = ("schroeder", "random", "optimised")
+
+
+@dataclass(frozen=True, eq=False)
+class Multisine:
+    """One period of a multisine.
+
+    Attributes
+    ----------
+    fs : float
+        Sample rate, Hz.
+    n_samples : int
+        Samples per period ``N``.
+    lines : ndarray of int
+        Excited DFT lines ``k`` (frequency ``k fs / N``), ascending.
+    amplitudes : ndarray
+        Relative amplitude of each line (flat: all ones).
+    phases : ndarray
+        Phase of each line, rad.
+    kind, phase_method : str
+        How the lines and phases were chosen.
+    """
+
+    fs: float
+    n_samples: int
+    lines: np.ndarray
+    amplitudes: np.ndarray
+    phases: np.ndarray
+    kind: str
+    phase_method: str
+
+    @property
+    def df(self) -> float:
+        """Frequency resolution ``fs / N``, Hz."""
+        return self.fs / self.n_samples
+
+    @property
+    def f_hz(self) -> np.ndarray:
+        """Excited frequencies, Hz."""
+        return self.lines * self.df
+
+    @property
+    def period_s(self) -> float:
+        return self.n_samples / self.fs
+
+    def waveform(self) -> np.ndarray:
+        """One period, unscaled (sum of cosines with the line amplitudes)."""
+        return synthesise(self.lines, self.amplitudes, self.phases, self.n_samples)
+
+    @property
+    def crest_factor(self) -> float:
+        """``max|x| / rms(x)`` over the samples of one period (what the DAC holds)."""
+        return crest_factor(self.waveform())
+
+    def signal(self, amplitude: float, offset: float = 0.0, periods: int = 1) -> np.ndarray:
+        """``periods`` periods scaled to peak deviation ``amplitude`` around ``offset`` (V)."""
+        x = self.waveform()
+        x = offset + amplitude * x / np.max(np.abs(x))
+        return np.tile(x, periods)
+
+
+def excitation_lines(
+    n_samples: int,
+    fs: float,
+    f_min: float,
+    f_max: float,
+    kind: str = "full",
+    *,
+    group_size: int = 3,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """DFT lines of a multisine of ``kind`` over ``[f_min, f_max]`` Hz (see module docstring)."""
+    if kind not in KINDS:
+        raise SpecError(f"multisine kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    if not 0 < f_min < f_max:
+        raise SpecError(f"multisine band needs 0 < f_min < f_max, got {f_min:g} and {f_max:g} Hz")
+    if f_max >= fs / 2:
+        raise SpecError(f"f_max {f_max:g} Hz must stay below the Nyquist frequency {fs / 2:g} Hz")
+    df = fs / n_samples
+    k = np.arange(int(np.ceil(f_min / df - 1e-9)), int(np.floor(f_max / df + 1e-9)) + 1)
+    k = k[k > 0]
+    if kind != "full":
+        k = k[k % 2 == 1]
+    if kind == "random-odd":
+        if group_size < 2:
+            raise SpecError(f"random-odd multisine needs group_size >= 2, got {group_size}")
+        rng = rng if rng is not None else np.random.default_rng(0)
+        keep = np.ones(k.size, bool)
+        for start in range(0, k.size - group_size + 1, group_size):
+            keep[start + rng.integers(group_size)] = False
+        k = k[keep]
+    if k.size == 0:
+        raise SpecError(
+            f"no DFT line of a {kind} multisine falls in {f_min:g}-{f_max:g} Hz with {n_samples} samples at {fs:g} Hz"
+        )
+    return k
+
+
+def schroeder_phases(amplitudes: np.ndarray, lines: np.ndarray | None = None) -> np.ndarray:
+    """Schroeder's phases for the given line amplitudes (and DFT lines, default consecutive).
+
+    Schroeder's multisine is a periodic chirp: line ``i`` arrives at the fraction
+    ``tau_i = sum_{l<i} p_l`` of the period, ``p_l = A_l^2 / sum A^2`` its power fraction. The phase
+    slope is minus the group delay, so ``phi_i = phi_{i-1} - 2 pi (k_i - k_{i-1}) tau_i``; for a flat
+    spectrum on consecutive lines this is the textbook ``-pi i (i - 1) / F``. Using the actual gaps
+    ``k_i - k_{i-1}`` keeps the chirp linear on an odd or random-odd grid.
+    """
+    a = np.asarray(amplitudes, float)
+    k = np.arange(a.size, dtype=float) if lines is None else np.asarray(lines, float)
+    p = a**2 / np.sum(a**2)
+    tau = np.concatenate([[0.0], np.cumsum(p)[:-1]])
+    gaps = np.diff(k, prepend=k[0])
+    return np.mod(-2 * np.pi * np.cumsum(gaps * tau), 2 * np.pi)
+
+
+def synthesise(lines: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, n_samples: int) -> np.ndarray:
+    """``sum_k A_k cos(2 pi k n / N + phi_k)`` for n = 0..N-1, by one inverse real FFT."""
+    spec = np.zeros(n_samples // 2 + 1, complex)
+    # irfft returns (1/N) (X_k e^{j..} + conj), so X_k = N/2 A_k e^{j phi_k} gives A_k cos(..)
+    spec[lines] = 0.5 * n_samples * amplitudes * np.exp(1j * phases)
+    return np.fft.irfft(spec, n_samples)
+
+
+def crest_factor(x: np.ndarray) -> float:
+    """``max|x - mean| / rms(x - mean)``; a single sine has sqrt(2)."""
+    d = np.asarray(x, float) - np.mean(x)
+    rms = np.sqrt(np.mean(d**2))
+    if rms == 0:
+        raise SpecError("crest factor of a constant signal is undefined")
+    return float(np.max(np.abs(d)) / rms)
+
+
+def clip_phases(
+    lines: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, n_samples: int, *,
+    iterations: int = 200, level: float = 0.9,
+) -> np.ndarray:
+    """Iterative clipping (Van der Ouderaa et al. 1988): clip the peaks, keep the new phases.
+
+    Each pass clips the waveform at ``level`` times its peak, takes the phases of the clipped
+    signal's spectrum at the excited lines and restores the wanted amplitudes. The best phases seen
+    are returned (the iteration is not monotone).
+    """
+    best = np.asarray(phases, float)
+    x = synthesise(lines, amplitudes, best, n_samples)
+    best_cf = crest_factor(x)
+    ph = best
+    for _ in range(iterations):
+        c = level * np.max(np.abs(x))
+        spec = np.fft.rfft(np.clip(x, -c, c))
+        ph = np.angle(spec[lines])
+        x = synthesise(lines, amplitudes, ph, n_samples)
+        cf = crest_factor(x)
+        if cf < best_cf:
+            best, best_cf = ph, cf
+    return best
+
+
+def _lp_objective(phases, lines, amplitudes, n_samples, p):
+    # f = (1/p) log sum_n |x_n / m|^p + log m, with m = max|x| against overflow; its minimum over
+    # the phases is the minimum of ||x||_p. Gradient: dx_n/dphi_k = -A_k sin(2 pi k n/N + phi_k), so
+    # df/dphi_k = -A_k Im(e^{j phi_k} conj(FFT(g)_k)) with g_n = df/dx_n (g real).
+    x = synthesise(lines, amplitudes, phases, n_samples)
+    m = np.max(np.abs(x))
+    z = x / m
+    az = np.abs(z)
+    s = np.sum(az**p)
+    f = np.log(s) / p + np.log(m)
+    g = np.sign(z) * az ** (p - 1) / (s * m)
+    gk = np.fft.rfft(g)[lines]
+    grad = -amplitudes * np.imag(np.exp(1j * phases) * np.conj(gk))
+    return f, grad
+
+
+def lp_phases(
+    lines: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, n_samples: int, *,
+    p_values: tuple[int, ...] = (4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096), max_iterations: int = 200,
+) -> np.ndarray:
+    """Minimise the Lp norm of the waveform over the phases, for increasing p (quasi-Newton, L-BFGS).
+
+    Small p smooths the peak landscape; each solution starts the next, larger p. Returns the phases
+    with the lowest crest factor met on the way.
+    """
+    ph = np.asarray(phases, float)
+    best, best_cf = ph, crest_factor(synthesise(lines, amplitudes, ph, n_samples))
+    for p in p_values:
+        res = minimize(_lp_objective, ph, args=(lines, amplitudes, n_samples, p), jac=True,
+                       method="L-BFGS-B", options={"maxiter": max_iterations})
+        ph = np.mod(res.x, 2 * np.pi)
+        cf = crest_factor(synthesise(lines, amplitudes, ph, n_samples))
+        if cf < best_cf:
+            best, best_cf = ph, cf
+    return best
+
+
+def optimise_phases(lines: np.ndarray, amplitudes: np.ndarray, n_samples: int, *,
+                    starts: int = 4, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Crest-factor optimised phases: Lp minimisation from several starts, then a clipping polish.
+
+    The first start is Schroeder's phases smoothed by iterative clipping; the others are random
+    phases (the Lp landscape has many local minima, and a random-odd grid has no good closed-form
+    start). The phases of lowest crest factor win.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    best, best_cf = None, np.inf
+    for i in range(max(starts, 1)):
+        if i == 0:
+            ph = clip_phases(lines, amplitudes, schroeder_phases(amplitudes), n_samples)
+        else:
+            ph = rng.uniform(0, 2 * np.pi, lines.size)
+        ph = lp_phases(lines, amplitudes, ph, n_samples)
+        ph = clip_phases(lines, amplitudes, ph, n_samples, iterations=50, level=0.98)
+        cf = crest_factor(synthesise(lines, amplitudes, ph, n_samples))
+        if cf < best_cf:
+            best, best_cf = ph, cf
+    return best
+
+
+def design_multisine(
+    fs: float,
+    n_samples: int,
+    f_min: float,
+    f_max: float,
+    *,
+    kind: str = "random-odd",
+    phases: str = "optimised",
+    group_size: int = 3,
+    seed: int = 0,
+) -> Multisine:
+    """A flat-spectrum multisine over ``[f_min, f_max]`` Hz with ``n_samples`` per period at ``fs`` Hz.
+
+    ``seed`` draws the left-out lines of a random-odd multisine and random phases; it does not
+    change anything else.
+    """
+    if phases not in PHASES:
+        raise SpecError(f"multisine phases must be one of {', '.join(PHASES)}, got {phases!r}")
+    if n_samples < 16:
+        raise SpecError(f"a multisine period needs at least 16 samples, got {n_samples}")
+    rng = np.random.default_rng(seed)
+    lines = excitation_lines(n_samples, fs, f_min, f_max, kind, group_size=group_size, rng=rng)
+    amps = np.ones(lines.size)
+    if phases == "schroeder":
+        ph = schroeder_phases(amps)
+    elif phases == "random":
+        ph = rng.uniform(0, 2 * np.pi, lines.size)
+    else:
+        ph = optimise_phases(lines, amps, n_samples, rng=rng)
+    return Multisine(fs=float(fs), n_samples=int(n_samples), lines=lines, amplitudes=amps, phases=ph,
+                     kind=kind, phase_method=phases)

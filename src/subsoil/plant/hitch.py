@@ -103,31 +103,40 @@ class Hitch:
         s[:, 0] = p.v_nominal if x0 is None else x0
         return s
 
+    def drive(self, state: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Position the valve drives towards during a step: the saturated set point, moved towards
+        the current position by the dead band (zero drive inside the band, continuous at its edges)."""
+        p = self.params
+        v = self.saturate(np.asarray(v, float))
+        if p.dead_band <= 0:
+            return v
+        err = v - state[:, 0]
+        return state[:, 0] + np.sign(err) * np.maximum(np.abs(err) - p.dead_band, 0.0)
+
+    def limit(self, state: np.ndarray) -> np.ndarray:
+        """Apply the flow limit and the end stops to ``state`` (batch, 2) in place; return it."""
+        p = self.params
+        vmax = p.max_tool_speed / p.height_per_volt
+        np.clip(state[:, 1], -vmax, vmax, out=state[:, 1])
+        np.clip(state[:, 0], p.v_min, p.v_max, out=state[:, 0])
+        at_stop = ((state[:, 0] <= p.v_min) & (state[:, 1] < 0)) | ((state[:, 0] >= p.v_max) & (state[:, 1] > 0))
+        state[at_stop, 1] = 0.0
+        return state
+
     def step(self, state: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Advance ``state`` (batch, 2) by ``dt`` with set point ``v`` held; return (state, xddot).
 
-        Between limit events the linear part is integrated exactly (zero-order hold: the state
-        transition of the constant-input second-order system), then the flow limit and the end
-        stops are applied. ``xddot`` is the mean lift acceleration over the step (used as alpha'').
+        The linear part is integrated exactly over the step (zero-order hold: the state transition of
+        the constant-input second-order system about the driven position), then :meth:`limit`
+        applies the flow limit and end stops. ``xddot`` is the mean lift acceleration over the step.
         """
         p = self.params
-        v = self.saturate(np.asarray(v, float))
-        err = v - state[:, 0]
-        if p.dead_band > 0:
-            # valve drive is zero inside the band and continuous at its edges
-            err = np.sign(err) * np.maximum(np.abs(err) - p.dead_band, 0.0)
-        target = state[:, 0] + err  # equilibrium position the valve drives towards this step
+        target = self.drive(state, v)
         phi = _transition(p.tau, p.k0k, dt)
-        dev = np.stack([state[:, 0] - target, state[:, 1]], axis=1)
-        new = dev @ phi.T
+        new = np.stack([state[:, 0] - target, state[:, 1]], axis=1) @ phi.T
         new[:, 0] += target
-        vmax = p.max_tool_speed / p.height_per_volt
-        new[:, 1] = np.clip(new[:, 1], -vmax, vmax)
-        new[:, 0] = np.clip(new[:, 0], p.v_min, p.v_max)
-        at_stop = ((new[:, 0] <= p.v_min) & (new[:, 1] < 0)) | ((new[:, 0] >= p.v_max) & (new[:, 1] > 0))
-        new[at_stop, 1] = 0.0
-        xddot = (new[:, 1] - state[:, 1]) / dt
-        return new, xddot
+        self.limit(new)
+        return new, (new[:, 1] - state[:, 1]) / dt
 
 
 @lru_cache(maxsize=32)

@@ -1,0 +1,400 @@
+"""Random field surfaces: ISO 8608 profiles of the tine line and the tyre tracks, clods, stubble, ruts.
+
+:func:`realise_field` draws ``batch`` independent fields from a :class:`~subsoil.plant.field.FieldParams`
+on one uniform grid and returns a :class:`FieldSurface` whose layers the simulator samples.
+
+Lines on the field. The tine, the pendulum wheel and the ultrasonic sensor run on one line (the *tine
+line*; the wheel runs close beside the tine). The tractor tyres run on the *tyre tracks*, about 0.9 m to
+each side; their profile is partially correlated with the tine line (see :func:`synthesise_profiles`).
+Clods and stubble lie on top of the soil of the tine line; ruts are in the tyre tracks only; steps
+(plateaus) run across the whole working width.
+
+Heights are in metres, up; ``x`` is distance along the pass (m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import fft, ndimage, special
+
+from ..errors import ModelError
+from .field import ClodParams, ContactParams, FieldParams, RutParams, StepParams, StubbleParams, SurfaceParams
+
+__all__ = [
+    "FieldSurface",
+    "realise_field",
+    "iso8608_psd",
+    "synthesise_profiles",
+    "LAYERS",
+]
+
+#: Names of the (batch, n) layers of a :class:`FieldSurface`.
+LAYERS = ("soil", "tyre", "clods", "stubble", "sinkage")
+
+#: Gamma shape of residue patch thickness (coefficient of variation 1/sqrt(4) = 0.5); a modelling choice.
+_RESIDUE_THICKNESS_SHAPE = 4.0
+
+
+def iso8608_psd(n: np.ndarray, surface: SurfaceParams) -> np.ndarray:
+    """One-sided displacement PSD ``Gd(n) = Gd(n0) (n/n0)^-w`` (m^3) at spatial frequency ``n`` (1/m)."""
+    n = np.asarray(n, dtype=float)
+    return surface.gd_n0 * (n / surface.n0) ** (-surface.waviness)
+
+
+def _band_power(n_k: np.ndarray, dn: float, surface: SurfaceParams) -> np.ndarray:
+    """Integral of ``Gd`` over each line's cell ``[n_k - dn/2, n_k + dn/2]`` intersected with the band (m^2).
+
+    ``int_a^b Gd0 (n/n0)^-w dn = Gd0 n0^w (b^(1-w) - a^(1-w)) / (1-w)``, or ``Gd0 n0 ln(b/a)`` at w = 1.
+    """
+    lo = np.clip(n_k - 0.5 * dn, surface.n_min, surface.n_max)
+    hi = np.clip(n_k + 0.5 * dn, surface.n_min, surface.n_max)
+    w = surface.waviness
+    scale = surface.gd_n0 * surface.n0**w
+    out = np.zeros_like(n_k)
+    ok = hi > lo
+    if abs(w - 1.0) < 1e-12:
+        out[ok] = scale * np.log(hi[ok] / lo[ok])
+    else:
+        out[ok] = scale * (hi[ok] ** (1.0 - w) - lo[ok] ** (1.0 - w)) / (1.0 - w)
+    return out
+
+
+def _profile_length(n_points: int, dx: float, n_min: float) -> int:
+    # The synthesis is periodic over N dx; make that at least two of the longest wavelengths so the
+    # band's low edge is resolved by a few spectral lines, then cut the first n_points.
+    want = max(n_points, math.ceil(2.0 / (n_min * dx)))
+    return fft.next_fast_len(want, real=True)
+
+
+def synthesise_profiles(
+    surface: SurfaceParams, n_points: int, dx: float, *, batch: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tine-line and tyre-track profiles, each (batch, n_points), by the spectral method (one FFT each).
+
+    Convention: ``Gd`` is one-sided (ISO 8608), so ``var z = integral_0^inf Gd(n) dn``. On N points at
+    spacing dx the lines are ``n_k = k / (N dx)``, ``dn = 1/(N dx)``; the profile is the sum of cosines
+    ``z(x) = sum_k A_k cos(2 pi n_k x + phi_k)`` with ``A_k = sqrt(2 Gd(n_k) dn)`` (each cosine carries
+    variance ``A_k^2/2 = Gd dn``) and independent uniform phases, for ``n_min <= n_k <= n_max``.
+    ``irfft`` of ``X_k = (N/2) A_k e^{i phi_k}`` returns exactly that sum.
+
+    Each line carries the exact integral of ``Gd`` over its cell ``[n_k - dn/2, n_k + dn/2]`` clipped to
+    the band (``Gd(n_k) dn`` to first order), so the profile variance is the band integral of ``Gd``
+    even for steep spectra whose lowest lines are coarse.
+
+    Tyre tracks: ``X_tyre = c(n) X_tine + sqrt(1 - c(n)^2) X_indep`` with ``X_indep`` an independent
+    realisation of the same spectrum and ``c(n) = tyre_coherence exp(-n / tyre_coherence_cutoff)``:
+    long waves are common to both lines, short ones are not (their ordinary coherence is ``c(n)^2``).
+    Both lines have the same PSD ``Gd``.
+    """
+    n_syn = _profile_length(n_points, dx, surface.n_min)
+    n_k = fft.rfftfreq(n_syn, d=dx)
+    amp = np.sqrt(2.0 * _band_power(n_k, 1.0 / (n_syn * dx), surface))
+    scale = 0.5 * n_syn * amp
+    phase_tine = rng.uniform(0.0, 2.0 * np.pi, size=(batch, n_k.size))
+    phase_own = rng.uniform(0.0, 2.0 * np.pi, size=(batch, n_k.size))
+    x_tine = scale * np.exp(1j * phase_tine)
+    x_own = scale * np.exp(1j * phase_own)
+    c = surface.tyre_coherence * np.exp(-n_k / surface.tyre_coherence_cutoff)
+    x_tyre = c * x_tine + np.sqrt(1.0 - c**2) * x_own
+    tine = fft.irfft(x_tine, n=n_syn, axis=1)[:, :n_points]
+    tyre = fft.irfft(x_tyre, n=n_syn, axis=1)[:, :n_points]
+    return tine, tyre
+
+
+def _poisson_positions(rate_per_m: float, x0: float, x1: float, batch: int, rng: np.random.Generator):
+    """Row index and position of a Poisson point process of ``rate_per_m`` on [x0, x1] in each row."""
+    counts = rng.poisson(rate_per_m * (x1 - x0), size=batch)
+    rows = np.repeat(np.arange(batch), counts)
+    return rows, rng.uniform(x0, x1, size=rows.size)
+
+
+def _paint_max(layer: np.ndarray, rows, centres, half_widths, heights, shape, x0: float, dx: float) -> None:
+    """``layer[row] = max(layer[row], height * shape(u / half_width))`` over ``|u| <= half_width``.
+
+    ``shape`` maps the normalised offset in [-1, 1] to [0, 1]. Vectorised over the features; one pass
+    per grid offset. The feature is at least one sample wide so narrow stalks are never lost.
+    """
+    if rows.size == 0:
+        return
+    n = layer.shape[1]
+    reach = int(math.ceil(float(np.max(half_widths)) / dx)) + 1
+    i_centre = np.rint((centres - x0) / dx).astype(np.intp)
+    for j in range(-reach, reach + 1):
+        idx = i_centre + j
+        u = (x0 + idx * dx - centres) / np.maximum(half_widths, 0.5 * dx)
+        keep = (idx >= 0) & (idx < n) & (np.abs(u) <= 1.0)
+        if j == 0:
+            keep |= (idx >= 0) & (idx < n)  # nearest sample always carries the feature
+            u = np.where(np.abs(u) <= 1.0, u, 0.0)
+        if np.any(keep):
+            np.maximum.at(layer, (rows[keep], idx[keep]), heights[keep] * shape(u[keep]))
+
+
+def _clods(p: ClodParams, x: np.ndarray, batch: int, rng: np.random.Generator) -> np.ndarray:
+    """Loose clods: Poisson centres, log-normal heights truncated at ``height_max``, half-ellipse shape."""
+    layer = np.zeros((batch, x.size))
+    if p.density == 0.0:
+        return layer
+    dx = x[1] - x[0]
+    rows, centres = _poisson_positions(p.density, x[0], x[-1], batch, rng)
+    # Truncated log-normal by inversion: ln h = ln median + ln(gsd) Z with Z <= z_max.
+    sigma = math.log(p.height_gsd)
+    if sigma > 0:
+        z_max = math.log(p.height_max / p.height_median) / sigma
+        u = rng.uniform(0.0, special.ndtr(z_max), size=rows.size)
+        heights = p.height_median * np.exp(sigma * special.ndtri(u))
+    else:
+        heights = np.full(rows.size, min(p.height_median, p.height_max))
+    half = 0.5 * p.length_per_height * heights
+    _paint_max(layer, rows, centres, half, heights, lambda u: np.sqrt(np.clip(1.0 - u * u, 0.0, 1.0)), x[0], dx)
+    return layer
+
+
+def _stubble(p: StubbleParams, x: np.ndarray, batch: int, rng: np.random.Generator) -> np.ndarray:
+    """Standing stalks (flat tops of the stalk diameter) over flat residue patches."""
+    layer = np.zeros((batch, x.size))
+    dx = x[1] - x[0]
+    stalks_per_m = p.plants_per_m2 * p.line_width  # stalks in the strip the sensors see
+    if stalks_per_m > 0:
+        rows, centres = _poisson_positions(stalks_per_m, x[0], x[-1], batch, rng)
+        heights = np.clip(rng.normal(p.stalk_height_mean, p.stalk_height_sd, size=rows.size), 0.0, None)
+        half = np.full(rows.size, 0.5 * p.stalk_diameter)
+        _paint_max(layer, rows, centres, half, heights, np.ones_like, x[0], dx)
+    if p.residue_cover > 0 and p.residue_thickness > 0:
+        # Alternating renewal process: patches of mean length L, gaps of mean L (1 - f) / f, so the
+        # long-run covered fraction is f.
+        gap_mean = p.residue_patch_length * (1.0 - p.residue_cover) / p.residue_cover
+        span = x[-1] - x[0]
+        n_pairs = int(math.ceil(2.0 * span / (p.residue_patch_length + gap_mean))) + 8
+        for b in range(batch):
+            lengths = np.empty(2 * n_pairs)
+            lengths[0::2] = rng.exponential(gap_mean, n_pairs)
+            lengths[1::2] = rng.exponential(p.residue_patch_length, n_pairs)
+            edges = x[0] - rng.uniform(0.0, gap_mean + p.residue_patch_length) + np.cumsum(lengths)
+            starts, ends = edges[0::2], edges[1::2]
+            thick = rng.gamma(_RESIDUE_THICKNESS_SHAPE, p.residue_thickness / _RESIDUE_THICKNESS_SHAPE, n_pairs)
+            i0 = np.searchsorted(x, starts)
+            i1 = np.searchsorted(x, ends)
+            for a, e, t in zip(i0, i1, thick):
+                if a < e:
+                    np.maximum(layer[b, a:e], t, out=layer[b, a:e])
+    return layer
+
+
+def _raised_cosine_plateau(x: np.ndarray, start: float, length: float, ramp: float) -> np.ndarray:
+    """1 on [start + ramp, start + length - ramp], raised-cosine ramps, 0 outside (length >= 2 ramp)."""
+    up = np.clip((x - start) / ramp, 0.0, 1.0)
+    down = np.clip((start + length - x) / ramp, 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * np.minimum(up, down)))
+
+
+def _plateaus(rate, length_mean, ramp, draw_height, x, batch, rng, combine) -> np.ndarray:
+    layer = np.zeros((batch, x.size))
+    if rate == 0.0:
+        return layer
+    rows, starts = _poisson_positions(rate, x[0], x[-1], batch, rng)
+    lengths = 2.0 * ramp + rng.exponential(length_mean, rows.size)
+    heights = draw_height(rows.size)
+    dx = x[1] - x[0]
+    for b, s, length, h in zip(rows, starts, lengths, heights):
+        a = max(int((s - x[0]) / dx), 0)
+        e = min(int((s + length - x[0]) / dx) + 2, x.size)
+        seg = h * _raised_cosine_plateau(x[a:e], s, length, ramp)
+        layer[b, a:e] = combine(layer[b, a:e], seg)
+    return layer
+
+
+def _ruts(p: RutParams, x, batch, rng) -> np.ndarray:
+    """Rut depth (>= 0) along the tyre tracks; overlapping ruts take the deeper."""
+    return _plateaus(p.density, p.length_mean, p.edge_length,
+                     lambda k: rng.exponential(p.depth_mean, k), x, batch, rng, np.maximum)
+
+
+def _steps(p: StepParams, x, batch, rng) -> np.ndarray:
+    """Level plateaus (either sign) across the working width; overlapping plateaus add."""
+    return _plateaus(p.density, p.length_mean, p.ramp_length,
+                     lambda k: rng.normal(0.0, p.height_sd, k), x, batch, rng, np.add)
+
+
+def _sinkage(p: ContactParams, n_points: int, dx: float, batch: int, rng) -> np.ndarray:
+    """Wheel sinkage along the line: mean + Gaussian-correlated variation, never negative.
+
+    White noise smoothed by a Gaussian kernel of standard deviation sigma has the correlation
+    ``exp(-r^2 / (4 sigma^2))``; sigma = l / 2 gives the correlation length l. The result is rescaled by
+    the kernel's energy so its standard deviation is ``sinkage_sd``.
+    """
+    out = np.full((batch, n_points), p.sinkage)
+    if p.sinkage_sd == 0.0:
+        return out
+    sigma = 0.5 * p.sinkage_correlation_length / dx
+    impulse = np.zeros(int(8 * sigma) + 1)
+    impulse[impulse.size // 2] = 1.0
+    gain = math.sqrt(float(np.sum(ndimage.gaussian_filter1d(impulse, sigma, mode="constant") ** 2)))
+    noise = ndimage.gaussian_filter1d(rng.standard_normal((batch, n_points)), sigma, axis=1, mode="wrap")
+    return np.clip(out + p.sinkage_sd * noise / gain, 0.0, None)
+
+
+@dataclass(frozen=True, eq=False)
+class FieldSurface:
+    """``batch`` realised fields on one uniform grid ``x``. Layers are (batch, n) arrays in metres.
+
+    ``soil`` is the soil surface of the tine line (the true depth reference); ``tyre`` the soil of the
+    tyre tracks before the tyres' enveloping; ``clods`` and ``stubble`` heights above ``soil`` on the
+    sensor line (>= 0); ``sinkage`` the static sinkage of the pendulum wheel (>= 0, m down).
+    """
+
+    x: np.ndarray
+    soil: np.ndarray
+    tyre: np.ndarray
+    clods: np.ndarray
+    stubble: np.ndarray
+    sinkage: np.ndarray | None = None
+    _cache: dict = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        x = np.asarray(self.x, dtype=float)
+        if x.ndim != 1 or x.size < 2:
+            raise ModelError(f"FieldSurface: x must be a 1-D grid of at least 2 points, got shape {x.shape}")
+        if self.sinkage is None:
+            object.__setattr__(self, "sinkage", np.zeros_like(self.soil))
+        for name in LAYERS:
+            arr = getattr(self, name)
+            if arr.ndim != 2 or arr.shape[1] != x.size:
+                raise ModelError(f"FieldSurface: {name} must be (batch, {x.size}), got {arr.shape}")
+        shapes = {getattr(self, name).shape for name in LAYERS}
+        if len(shapes) != 1:
+            raise ModelError(f"FieldSurface: layers differ in shape: {sorted(shapes)}")
+
+    # --- grid -----------------------------------------------------------------------------------
+    @property
+    def batch(self) -> int:
+        return self.soil.shape[0]
+
+    @property
+    def dx(self) -> float:
+        """Grid spacing (m)."""
+        return float(self.x[1] - self.x[0])
+
+    # --- sampling -------------------------------------------------------------------------------
+    def _layer(self, layer: str | np.ndarray) -> np.ndarray:
+        if isinstance(layer, str):
+            if layer not in LAYERS:
+                raise ModelError(f"unknown surface layer {layer!r}; one of {', '.join(LAYERS)}")
+            return getattr(self, layer)
+        arr = np.asarray(layer, dtype=float)
+        if arr.shape != self.soil.shape:
+            raise ModelError(f"layer must be shaped {self.soil.shape} like the surface, got {arr.shape}")
+        return arr
+
+    def sample(self, layer: str | np.ndarray, x_query: np.ndarray) -> np.ndarray:
+        """Linear interpolation of a (batch, n) layer at ``x_query`` (m).
+
+        ``x_query`` of shape (batch,) gives one point per field, (batch, m) m points per field; a 1-D
+        query whose length is not ``batch`` is taken as m common points and returns (batch, m) (use
+        :meth:`sample_common` when m may equal batch). Points outside the grid raise ModelError.
+        """
+        arr = self._layer(layer)
+        xq = np.asarray(x_query, dtype=float)
+        if xq.ndim == 1 and xq.shape[0] != self.batch:
+            return self.sample_common(arr, xq)
+        if xq.shape[:1] != (self.batch,) or xq.ndim > 2:
+            raise ModelError(f"x_query must be (batch,), (batch, m) or (m,), batch = {self.batch}; got {xq.shape}")
+        i, frac = self._locate(xq)
+        n = self.x.size
+        rows = np.arange(self.batch).reshape((-1,) + (1,) * (xq.ndim - 1))
+        flat = arr.reshape(-1)
+        k = rows * n + i
+        return flat[k] * (1.0 - frac) + flat[k + 1] * frac
+
+    def sample_common(self, layer: str | np.ndarray, x_query: np.ndarray) -> np.ndarray:
+        """The same (m,) points in every field: returns (batch, m)."""
+        arr = self._layer(layer)
+        i, frac = self._locate(np.asarray(x_query, dtype=float).reshape(-1))
+        return arr[:, i] * (1.0 - frac) + arr[:, i + 1] * frac
+
+    def _locate(self, xq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # Uniform grid: the cell index is arithmetic, no search.
+        pos = (xq - self.x[0]) / self.dx
+        last = self.x.size - 1
+        if xq.size and (not np.all(np.isfinite(pos)) or pos.min() < -1e-9 or pos.max() > last + 1e-9):
+            raise ModelError(
+                f"x outside the field surface [{self.x[0]:.3f}, {self.x[-1]:.3f}] m "
+                f"(got {np.nanmin(xq):.3f} .. {np.nanmax(xq):.3f} m)"
+            )
+        pos = np.clip(pos, 0.0, last)
+        i = np.minimum(pos.astype(np.intp), last - 1)
+        return i, pos - i
+
+    # --- tyres ----------------------------------------------------------------------------------
+    def tyre_enveloped(self, contact_length_m: float) -> np.ndarray:
+        """Tyre-track height seen by a tyre: moving average over its contact patch, (batch, n), cached.
+
+        The window is the odd number of samples nearest to ``contact_length_m`` (at least one), so it is
+        centred on the axle and introduces no shift.
+        """
+        if not (contact_length_m > 0 and math.isfinite(contact_length_m)):
+            raise ModelError(f"contact_length_m must be > 0, got {contact_length_m!r}")
+        half = int(round(0.5 * contact_length_m / self.dx))
+        key = ("tyre", half)
+        if key not in self._cache:
+            self._cache[key] = ndimage.uniform_filter1d(self.tyre, size=2 * half + 1, axis=1, mode="nearest")
+        return self._cache[key]
+
+    def tyre_input(self, x_query: np.ndarray, contact_length_m: float) -> np.ndarray:
+        """Enveloped tyre-track height (m) at ``x_query`` (shapes as :meth:`sample`)."""
+        return self.sample(self.tyre_enveloped(contact_length_m), x_query)
+
+    def top(self) -> np.ndarray:
+        """Highest surface on the sensor line: soil + max(clods, stubble), (batch, n)."""
+        if "top" not in self._cache:
+            self._cache["top"] = self.soil + np.maximum(self.clods, self.stubble)
+        return self._cache["top"]
+
+
+def realise_field(
+    field: FieldParams,
+    length_m: float,
+    *,
+    batch: int,
+    rng: np.random.Generator,
+    dx: float = 0.01,
+    lead_m: float = 6.0,
+) -> FieldSurface:
+    """Draw ``batch`` random fields of a pass of ``length_m`` (m).
+
+    The grid runs from ``-lead_m - 1`` to ``length_m + lead_m`` at spacing ``dx`` so the tyres ahead of
+    the tine and the sensors before and after it stay on the surface during the whole pass.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise ModelError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
+        raise ModelError(f"batch must be a whole number >= 1, got {batch!r}")
+    for name, value in (("length_m", length_m), ("dx", dx)):
+        if not (math.isfinite(value) and value > 0):
+            raise ModelError(f"{name} must be > 0, got {value!r}")
+    if not (math.isfinite(lead_m) and lead_m >= 0):
+        raise ModelError(f"lead_m must be >= 0, got {lead_m!r}")
+    nyquist = 0.5 / dx
+    if field.surface.n_max > nyquist:
+        raise ModelError(
+            f"surface.n_max {field.surface.n_max:g} 1/m is above the grid's Nyquist frequency "
+            f"{nyquist:g} 1/m; use dx <= {0.5 / field.surface.n_max:g} m"
+        )
+    x0 = -lead_m - 1.0
+    n_points = int(round((length_m + lead_m - x0) / dx)) + 1
+    x = x0 + dx * np.arange(n_points)
+    batch = int(batch)
+    tine, tyre = synthesise_profiles(field.surface, n_points, dx, batch=batch, rng=rng)
+    steps = _steps(field.steps, x, batch, rng)
+    ruts = _ruts(field.ruts, x, batch, rng)
+    return FieldSurface(
+        x=x,
+        soil=tine + steps,
+        tyre=tyre + steps - ruts,
+        clods=_clods(field.clods, x, batch, rng),
+        stubble=_stubble(field.stubble, x, batch, rng),
+        sinkage=_sinkage(field.contact, n_points, dx, batch, rng),
+    )

@@ -44,3 +44,35 @@ def bode_compare(models: dict, path: str | Path, *, f_range_hz=(0.01, 10.0), mar
     ax_m.legend()
     ax_m.set_title(title)
     return save(fig, path)
+
+
+def pass_figure(result, i: int, settings, path: str | Path, *, title: str = "") -> Path:
+    """One pass of field ``i``: depth (true, measured, set point) with its band split, command, surface."""
+    from ..sim.metrics import split_band
+
+    t = result.t_s
+    true = result.depth_true_m[i]
+    low, high = split_band(true[None, :], result.fs, settings.band_split, settings.band_split_order)
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(9, 9), gridspec_kw={"height_ratios": [3, 1.5, 1.5, 1.5]})
+    ax = axes[0]
+    ax.plot(t, 1e3 * result.depth_measured_m[i], color="tab:orange", lw=0.8, label="measured (sensor)")
+    ax.plot(t, 1e3 * true, color="tab:blue", lw=1.0, label="true tine depth")
+    ax.axhline(1e3 * result.setpoint_depth_m, color="k", lw=0.8, ls="--", label="set point")
+    ax.axvspan(t[0], settings.settle_time, color="grey", alpha=0.15, label="not scored")
+    ax.invert_yaxis()
+    ax.set_ylabel("depth (mm)")
+    ax.legend(loc="lower right", ncol=2, fontsize=8)
+    ax.set_title(title)
+    axes[1].plot(t, 1e3 * (low[0] - result.setpoint_depth_m), color="tab:green", lw=0.9,
+                 label=f"below {settings.band_split:g} Hz")
+    axes[1].plot(t, 1e3 * high[0], color="tab:red", lw=0.6, label=f"beyond {settings.band_split:g} Hz")
+    axes[1].set_ylabel("depth dev. (mm)")
+    axes[1].legend(loc="upper right", fontsize=8)
+    axes[2].plot(t, result.command_v[i], color="tab:purple", lw=0.9)
+    axes[2].set_ylabel("command (V)")
+    axes[3].plot(t, 1e3 * result.surface_m[i], color="saddlebrown", lw=0.9)
+    axes[3].set_ylabel("surface (mm)")
+    axes[3].set_xlabel("time (s)")
+    for a in axes:
+        a.grid(True, alpha=0.3)
+    return save(fig, path)

@@ -1,0 +1,44 @@
+"""The ``--controller`` option shared by trial-like commands: none, a design type, or a JSON file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..errors import DataError
+
+DESIGN_TYPES = ("p", "lead", "pid", "pidf")
+
+
+def add_controller(parser, default: str = "none") -> None:
+    parser.add_argument("--controller", default=default, metavar="none|p|lead|pid|pidf|FILE.json",
+                        help="no control, a controller designed now on the preset's hitch with the paper's "
+                             "specs, or a controller JSON from 'subsoil design' (default %(default)s)")
+
+
+def design_for_machine(kind: str, machine, settings) -> dict:
+    """Controller JSON of ``kind`` designed on the machine's reduced model with the default specs."""
+    from ..design import design_controller
+    from ..plant.analysis import analyse_machine
+
+    hp = machine.hitch
+    return design_controller(analyse_machine(machine).reduced, kind, fs=settings.control_rate,
+                             limits={"v_min": hp.v_min, "v_max": hp.v_max}, v_nominal=hp.v_nominal)
+
+
+def controller_from_arg(value: str, machine, settings):
+    """(run-time controller or None, label) for a ``--controller`` value."""
+    from ..controllers.factory import from_json
+
+    if value == "none":
+        return None, "none"
+    if value in DESIGN_TYPES:
+        return from_json(design_for_machine(value, machine, settings)), value
+    path = Path(value)
+    if not path.is_file():
+        raise DataError(f"--controller: {value!r} is neither none, {', '.join(DESIGN_TYPES)} nor a controller JSON file")
+    try:
+        obj = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise DataError(f"{path}: not a controller JSON file") from None
+    return from_json(obj), f"{obj.get('type', '?')} ({path.name})" if isinstance(obj, dict) else path.name

@@ -1,0 +1,73 @@
+"""``subsoil trial``: one controller over many random fields; depth metrics as median and spread."""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import DataError
+from ..machine import load_machine
+from ..plant.field import load_field
+from ..sim.metrics import METRIC_NAMES
+from ..sim.settings import load_sim_settings
+from ..sim.trials import run_trial
+from ._common import add_json, add_preset, emit, progress
+from ._controllers import add_controller, controller_from_arg
+
+
+def register(sub) -> None:
+    p = sub.add_parser("trial", help="closed-loop passes over random fields: depth-variation metrics")
+    p.add_argument("--field", default="field-a", metavar="NAME|FILE", help="field preset (default field-a)")
+    p.add_argument("--speed", type=float, default=0.5, metavar="M_PER_S", help="forward speed, m/s (default 0.5)")
+    p.add_argument("--length", type=float, default=70.0, metavar="M", help="pass length, m (default 70)")
+    add_controller(p)
+    p.add_argument("--sensor", choices=("wheel", "ultrasonic"), default="wheel", help="depth sensor the controller uses")
+    p.add_argument("--runs", type=int, default=None, metavar="N", help="random fields (default 20)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="repeat a run (default: fresh, printed)")
+    p.add_argument("--plot", metavar="FILE.png", help="figure of one pass with the band split")
+    add_preset(p)
+    add_json(p)
+    p.set_defaults(func=run)
+
+
+def check_trial_args(speed: float, length: float, runs: int | None) -> None:
+    """The one place trial-like commands validate their numbers."""
+    if not (math.isfinite(speed) and speed > 0):
+        raise DataError(f"--speed must be a positive speed in m/s, got {speed:g}")
+    if not (math.isfinite(length) and length > 0):
+        raise DataError(f"--length must be a positive length in m, got {length:g}")
+    if runs is not None and runs < 1:
+        raise DataError(f"--runs must be at least 1, got {runs}")
+
+
+def format_summary(summary: dict, title: str) -> str:
+    lines = [title, f"{'metric (mm)':<18}{'true median':>12}{'p10-p90':>16}{'measured median':>18}{'p10-p90':>16}"]
+    for name in METRIC_NAMES:
+        t, m = summary[name]["true"], summary[name]["measured"]
+        lines.append(f"{name[:-2]:<18}{1e3 * t['median']:>12.1f}{f'{1e3 * t['p10']:.1f}-{1e3 * t['p90']:.1f}':>16}"
+                     f"{1e3 * m['median']:>18.1f}{f'{1e3 * m['p10']:.1f}-{1e3 * m['p90']:.1f}':>16}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    check_trial_args(args.speed, args.length, args.runs)
+    machine = load_machine(args.preset)
+    field = load_field(args.field)
+    settings = load_sim_settings()
+    controller, label = controller_from_arg(args.controller, machine, settings)
+    result = run_trial(machine, field, controller, speed_m_s=args.speed, length_m=args.length, runs=args.runs,
+                       seed=args.seed, sensor=args.sensor, settings=settings,
+                       progress=lambda f: progress(args, f"  simulating {100 * f:5.1f} %"))
+    summary = result.summary()
+    obj = {**summary, "field": args.field, "speed_m_s": args.speed, "length_m": args.length,
+           "controller": label, "sensor": args.sensor, "runs": result.passes.depth_true_m.shape[0],
+           "seed": result.seed}
+    text = format_summary(summary, f"trial: {args.field}, {args.speed:g} m/s, {args.length:g} m, controller {label}, "
+                                   f"sensor {args.sensor}, {obj['runs']} fields, seed {result.seed}")
+    if args.plot:
+        from ..report.figures import pass_figure
+
+        pass_figure(result.passes, 0, settings, args.plot, title=f"{args.field}, controller {label}")
+        obj["plot"] = args.plot
+        text += f"\nfigure: {args.plot}"
+    emit(args, obj, text)
+    return 0

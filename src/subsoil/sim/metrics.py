@@ -1,0 +1,76 @@
+"""Depth-variation metrics of system.md section 3.
+
+Over the pass after the settling time: range (max - min), robust range (1st to 99th percentile),
+standard deviation, and the split of the signal at the hitch limit (1.1 Hz) into a part below, by a
+zero-phase Butterworth low-pass (forward and backward, so no lag moves features), and the rest.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from ..errors import DataError
+
+__all__ = ["DepthMetrics", "depth_metrics", "split_band", "METRIC_NAMES", "summarise"]
+
+METRIC_NAMES = ("range_m", "robust_range_m", "std_m", "range_low_m", "range_high_m")
+
+
+@dataclass(frozen=True)
+class DepthMetrics:
+    """Each field is an array over the batch (m)."""
+
+    range_m: np.ndarray
+    robust_range_m: np.ndarray
+    std_m: np.ndarray
+    range_low_m: np.ndarray
+    range_high_m: np.ndarray
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name) for name in METRIC_NAMES}
+
+
+def split_band(depth: np.ndarray, fs: float, f_split: float, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Low part (below ``f_split``, zero phase) and the rest of ``depth`` (..., n) sampled at ``fs``."""
+    if not 0 < f_split < fs / 2:
+        raise DataError(f"band split {f_split:g} Hz must lie below the Nyquist frequency {fs / 2:g} Hz")
+    sos = butter(order, f_split, fs=fs, output="sos")
+    low = sosfiltfilt(sos, depth, axis=-1)
+    return low, depth - low
+
+
+def _range(a: np.ndarray) -> np.ndarray:
+    return np.max(a, axis=-1) - np.min(a, axis=-1)
+
+
+def depth_metrics(depth: np.ndarray, fs: float, *, skip_s: float, f_split: float, order: int) -> DepthMetrics:
+    """Metrics of ``depth`` (batch, n) sampled at ``fs`` (Hz), ignoring the first ``skip_s`` seconds.
+
+    The band split filters the whole record first and then drops the start, so the filter's own
+    start-up transient does not count.
+    """
+    depth = np.atleast_2d(np.asarray(depth, float))
+    start = int(round(skip_s * fs))
+    if depth.shape[-1] - start < 3 * order * 3 + 1:
+        raise DataError(f"record too short for metrics: {depth.shape[-1] / fs:.1f} s with {skip_s:g} s skipped")
+    if not np.all(np.isfinite(depth)):
+        raise DataError("depth record holds non-finite values")
+    low, high = split_band(depth, fs, f_split, order)
+    d, low, high = depth[:, start:], low[:, start:], high[:, start:]
+    p1, p99 = np.percentile(d, [1, 99], axis=-1)
+    return DepthMetrics(
+        range_m=_range(d),
+        robust_range_m=p99 - p1,
+        std_m=np.std(d, axis=-1),
+        range_low_m=_range(low),
+        range_high_m=_range(high),
+    )
+
+
+def summarise(values: np.ndarray) -> dict[str, float]:
+    """Median and 10-90 % spread over random fields."""
+    p10, med, p90 = np.percentile(np.asarray(values, float), [10, 50, 90])
+    return {"median": float(med), "p10": float(p10), "p90": float(p90)}

@@ -1,0 +1,52 @@
+"""Settings of the simulator (``presets/simulation/*.toml``), validated like every preset."""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from ..config import build, param
+from ..errors import ConfigError
+
+__all__ = ["SimSettings", "load_sim_settings"]
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """Section ``[simulation]``."""
+
+    plant_rate: float = param("Hz", gt=0)
+    control_rate: float = param("Hz", gt=0)
+    computation_delay: int = param("samples", ge=0, le=10)
+    setpoint_depth: float = param("m", gt=0, lt=1)
+    settle_time: float = param("s", ge=0)
+    band_split: float = param("Hz", gt=0)
+    band_split_order: int = param("1", ge=1, le=8)
+    runs: int = param("1", ge=1)
+    noise_buffer: int = param("samples", ge=16)
+
+    def __post_init__(self) -> None:
+        ratio = self.plant_rate / self.control_rate
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError("simulation: plant_rate must be a whole multiple of control_rate")
+
+    @property
+    def steps_per_control(self) -> int:
+        return round(self.plant_rate / self.control_rate)
+
+
+def load_sim_settings(path: str | Path | None = None) -> SimSettings:
+    """Shipped defaults, or a user's TOML file with a ``[simulation]`` table."""
+    if path is None:
+        where, data = "simulation preset 'default'", (resources.files("subsoil") / "presets/simulation/default.toml").read_text()
+    else:
+        where, data = str(path), Path(path).read_text()
+    try:
+        table = tomllib.loads(data)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    if "simulation" not in table:
+        raise ConfigError(f"{where}: missing section '[simulation]'")
+    return build(SimSettings, table["simulation"], where=where, section="simulation")

@@ -5,11 +5,7 @@ from __future__ import annotations
 import math
 
 from ..errors import DataError
-from ..machine import load_machine
-from ..plant.field import load_field
 from ..sim.metrics import METRIC_NAMES
-from ..sim.settings import load_sim_settings
-from ..sim.trials import run_trial
 from ._common import add_json, add_preset, emit, progress
 from ._controllers import add_controller, controller_from_arg
 
@@ -49,6 +45,11 @@ def format_summary(summary: dict, title: str) -> str:
 
 
 def run(args) -> int:
+    from ..machine import load_machine
+    from ..plant.field import load_field
+    from ..sim.settings import load_sim_settings
+    from ..sim.trials import run_trial
+
     check_trial_args(args.speed, args.length, args.runs)
     machine = load_machine(args.preset)
     field = load_field(args.field)

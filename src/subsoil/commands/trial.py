@@ -36,11 +36,13 @@ def check_trial_args(speed: float, length: float, runs: int | None) -> None:
 
 
 def format_summary(summary: dict, title: str) -> str:
-    lines = [title, f"{'metric (mm)':<18}{'true median':>12}{'p10-p90':>16}{'measured median':>18}{'p10-p90':>16}"]
+    """Human table of a trial summary, in mm."""
+    def cell(d: dict) -> str:
+        return f"{1e3 * d['median']:9.1f}  ({1e3 * d['p10']:.1f}-{1e3 * d['p90']:.1f})"
+
+    lines = [title, f"{'metric':<14}{'true depth, mm: median (p10-p90)':>34}{'measured depth, mm':>30}"]
     for name in METRIC_NAMES:
-        t, m = summary[name]["true"], summary[name]["measured"]
-        lines.append(f"{name[:-2]:<18}{1e3 * t['median']:>12.1f}{f'{1e3 * t['p10']:.1f}-{1e3 * t['p90']:.1f}':>16}"
-                     f"{1e3 * m['median']:>18.1f}{f'{1e3 * m['p10']:.1f}-{1e3 * m['p90']:.1f}':>16}")
+        lines.append(f"{name[:-2]:<14}{cell(summary[name]['true']):>34}{cell(summary[name]['measured']):>30}")
     return "\n".join(lines)
 
 

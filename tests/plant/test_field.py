@@ -27,8 +27,9 @@ def test_paper_facts_in_presets():
     assert a.contact.sinkage == pytest.approx(0.010)
     assert a.stubble.plants_per_m2 > 0 and b.clods.density > a.clods.density
     assert b.contact.sinkage < a.contact.sinkage and asphalt.contact.sinkage == 0.0
-    # optional sections default to "none"
-    assert asphalt.clods == NO_CLODS and asphalt.stubble == NO_STUBBLE
+    # optional sections default to "none"; roads have no soil, fields a wet and a dry one
+    assert asphalt.clods == NO_CLODS and asphalt.stubble == NO_STUBBLE and asphalt.soil is None
+    assert a.soil.moisture_mean > b.soil.moisture_mean and a.soil.bulk_density_mean < b.soil.bulk_density_mean
 
 
 def _write(tmp_path, text):
@@ -63,6 +64,7 @@ def test_calibration_table_is_free_form_and_kept(tmp_path):
         (lambda t: t.replace("n_max = { value = 10.0", "n_max = { value = 0.001"), r"need n_min < n_max"),
         (lambda t: t.replace("restitution = { value = 0.5", "restitution = { value = 1.5"), r"'contact.restitution': must be <= 1, got 1.5"),
         (lambda t: "calibration = 3\n" + t, r"'\[calibration\]' must be a table"),
+        (lambda t: t + "\n[soil]\nbulk_density_mean = 1.4\n", r"'soil.bulk_density_mean' must be \{ value = ..."),
     ],
 )
 def test_bad_field_files(tmp_path, edit, message):

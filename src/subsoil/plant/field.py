@@ -10,6 +10,8 @@ from which :func:`subsoil.plant.terrain.realise_field` draws random surfaces. Se
 ``[ruts]``     depressions along the tyre tracks only (optional).
 ``[steps]``    level plateaus across the whole working width (optional).
 ``[contact]``  how the 175 N pendulum wheel meets the soil: sinkage and restitution.
+``[soil]``     bulk density, moisture and draught (:class:`~subsoil.plant.soil.SoilParams`); optional,
+               roads have none (``FieldParams.soil`` is then None).
 ``[calibration]`` free-form provenance written by the field calibration (optional, not validated).
 
 ``[clods]``, ``[stubble]``, ``[ruts]`` and ``[steps]`` may be left out: they then default to "none".
@@ -26,6 +28,7 @@ from typing import Any, Mapping
 
 from ..config import build, param, read_preset
 from ..errors import ConfigError
+from .soil import SoilParams
 
 __all__ = [
     "SurfaceParams",
@@ -136,6 +139,8 @@ class FieldParams:
     stubble: StubbleParams = NO_STUBBLE
     ruts: RutParams = NO_RUTS
     steps: StepParams = NO_STEPS
+    #: the soil the tine cuts (section ``[soil]``); None on roads
+    soil: SoilParams | None = None
     #: free-form provenance of a calibration (the ``[calibration]`` table), read-only; not compared
     calibration: Mapping[str, Any] | None = field(default=None, compare=False)
 
@@ -148,7 +153,7 @@ class FieldParams:
         return dataclasses.replace(self, **{f: absent[f] for f in features})
 
 
-_SCHEMA_SECTIONS = tuple(f.name for f in dataclasses.fields(FieldParams) if f.name != "calibration")
+_SCHEMA_SECTIONS = tuple(f.name for f in dataclasses.fields(FieldParams) if f.name not in ("calibration", "soil"))
 
 
 def load_field(name_or_path: str | Path) -> FieldParams:
@@ -158,10 +163,13 @@ def load_field(name_or_path: str | Path) -> FieldParams:
     calibration = table.pop("calibration", None)
     if calibration is not None and not isinstance(calibration, dict):
         raise ConfigError(f"{where}: '[calibration]' must be a table")
+    soil = table.pop("soil", None)
     unknown = sorted(set(table) - set(_SCHEMA_SECTIONS))
     if unknown:
         raise ConfigError(f"{where}: unknown section '[{unknown[0]}]'")
     params = build(FieldParams, table, where=where)
+    if soil is not None:  # optional, and typed by the soil module, so built on its own
+        params = dataclasses.replace(params, soil=build(SoilParams, soil, where=where, section="soil"))
     if calibration is not None:
         params = dataclasses.replace(params, calibration=MappingProxyType(copy.deepcopy(calibration)))
     return params

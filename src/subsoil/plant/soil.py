@@ -169,22 +169,25 @@ def realise_soil_grid(soil: SoilParams, x_m, y_m, *, rng: np.random.Generator) -
     return rho, np.maximum(w, 0.0)
 
 
-def bulk_density_at_depth(soil: SoilParams, rho_ref, depth_m) -> np.ndarray:
-    """Dry bulk density [Mg m^-3] at ``depth_m`` [m] from its value ``rho_ref`` at the reference depth."""
-    return np.asarray(rho_ref, float) + soil.bulk_density_depth_gradient * (
-        np.asarray(depth_m, float) - soil.reference_depth
-    )
+def bulk_density_at_depth(soil: SoilParams, rho_ref, depth_m, depth_gradient=None) -> np.ndarray:
+    """Dry bulk density [Mg m^-3] at ``depth_m`` [m] from its value ``rho_ref`` at the reference depth.
+
+    ``depth_gradient`` [Mg m^-3 per m] overrides the preset's (e.g. a spatially varying one).
+    """
+    g = soil.bulk_density_depth_gradient if depth_gradient is None else np.asarray(depth_gradient, float)
+    return np.asarray(rho_ref, float) + g * (np.asarray(depth_m, float) - soil.reference_depth)
 
 
-def draught_n(soil: SoilParams, rho_ref, moisture_pct, depth_m) -> np.ndarray:
+def draught_n(soil: SoilParams, rho_ref, moisture_pct, depth_m, *, depth_gradient=None) -> np.ndarray:
     """True draught on the tine [N] at the actual depth ``depth_m`` [m] (arrays broadcast).
 
     ``rho_ref`` is bulk density at the reference depth (what :func:`realise_soil` returns); the density
     at the working depth follows the preset's depth gradient. Non-positive depth (tine out of the
-    soil) and regression values below zero give zero draught.
+    soil) and regression values below zero give zero draught. ``depth_gradient`` as in
+    :func:`bulk_density_at_depth`.
     """
     depth = np.asarray(depth_m, float)
-    rho = bulk_density_at_depth(soil, rho_ref, depth)
+    rho = bulk_density_at_depth(soil, rho_ref, depth, depth_gradient)
     kn = soil_draught_model(soil).draught_kn(rho, moisture_pct, depth)
     return np.where(depth > 0.0, np.maximum(kn, 0.0), 0.0) * N_PER_KN
 

@@ -1,0 +1,216 @@
+"""Ordinary kriging of point values to a grid, with an automatic variogram fit and the kriging variance.
+
+The variogram is estimated with GSTools (``vario_estimate``, on a random subsample for large surveys)
+and fitted with ``CovModel.fit_variogram`` for each candidate model (exponential, Gaussian, spherical,
+each with a nugget); the best coefficient of determination wins.
+
+GSTools' ``krige.Ordinary`` solves one global system, which does not scale to a 10^5-point survey, and
+GSTools has no moving neighbourhood. So the kriging itself is a moving-neighbourhood ordinary kriging:
+for every grid node ``x0`` the ``k`` nearest samples (scipy ``cKDTree``) give the system::
+
+    [ K   1 ] [lambda]   [k0]       K_ij = C(|x_i - x_j|) + nugget delta_ij   (nugget = measurement error)
+    [ 1^T 0 ] [  mu  ] = [ 1]       k0_i = C(|x_i - x0|)
+
+    z*(x0)        = lambda^T z
+    sigma^2(x0)   = C(0) - lambda^T k0 - mu
+
+which is GSTools' ``Ordinary(..., exact=False, cond_err="nugget")`` restricted to the neighbourhood
+(with ``k >= n`` it is the same estimator; a test holds them to each other). The systems of a block of
+nodes are solved together by ``numpy.linalg.solve``. The nugget is treated as measurement error, so the
+map estimates the smooth field and the variance is that of the smooth field's estimate.
+
+With fewer than ``idw_min_points`` samples a variogram cannot be fitted credibly: inverse-distance
+weighting is used instead, with a warning, and the variance band is NaN.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gstools as gs
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import param
+from ..errors import DataError
+
+__all__ = ["KrigingParams", "Variogram", "fit_variogram", "krige_points", "MapGrid", "krige_grid", "idw_points"]
+
+_CANDIDATES = {"exponential": gs.Exponential, "gaussian": gs.Gaussian, "spherical": gs.Spherical}
+_BLOCK = 2048  # grid nodes solved per batch: 2048 x 33 x 33 doubles = 18 MB
+
+
+@dataclass(frozen=True)
+class KrigingParams:
+    """Section ``[kriging]`` of the mapping preset."""
+
+    neighbours: int = param("1", gt=0, doc="samples in each node's moving neighbourhood")
+    variogram_bins: int = param("1", gt=2, doc="lag classes of the empirical variogram")
+    variogram_max_lag_fraction: float = param("1", gt=0, le=1, doc="largest lag / diagonal of the survey")
+    variogram_sample: int = param("1", gt=10, doc="points subsampled for the empirical variogram")
+    idw_min_points: int = param("1", gt=0, doc="below this many samples use IDW (with a warning)")
+    idw_power: float = param("1", gt=0, doc="inverse-distance exponent")
+    max_extrapolation: float = param("m", gt=0, doc="nodes farther than this from every sample are left empty")
+
+
+@dataclass(frozen=True)
+class Variogram:
+    """A fitted variogram: the GSTools model and how well it fits the empirical one."""
+
+    model: gs.CovModel
+    name: str
+    r2: float
+    bin_center_m: np.ndarray = field(repr=False)
+    gamma: np.ndarray = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return {"model": self.name, "sill": float(self.model.var), "nugget": float(self.model.nugget),
+                "len_scale_m": float(self.model.len_scale), "r2": float(self.r2)}
+
+
+def fit_variogram(x_m, y_m, values, params: KrigingParams, *, seed: int = 0) -> Variogram:
+    """Estimate the empirical variogram and fit the best candidate model (with nugget)."""
+    x, y, z = (np.asarray(a, float) for a in (x_m, y_m, values))
+    diag = float(np.hypot(np.ptp(x), np.ptp(y)))
+    if diag <= 0:
+        raise DataError("variogram: all samples are at one location")
+    edges = np.linspace(0.0, params.variogram_max_lag_fraction * diag, params.variogram_bins + 1)
+    sample = params.variogram_sample if z.size > params.variogram_sample else None
+    center, gamma, counts = gs.vario_estimate((x, y), z, edges, sampling_size=sample, sampling_seed=seed,
+                                              return_counts=True)
+    ok = counts > 0
+    center, gamma = center[ok], gamma[ok]
+    var = float(np.var(z))
+    if center.size < 3 or var <= 0:
+        raise DataError("variogram: too few distinct lags or no variation to fit")
+    best = None
+    for name, cls in _CANDIDATES.items():
+        model = cls(dim=2, var=var, len_scale=diag / 10, nugget=0.1 * var)
+        try:
+            model.len_scale_bounds = [diag / 1000, 2 * diag]  # keep the fit away from degenerate ranges
+            _, _, r2 = model.fit_variogram(center, gamma, nugget=True, return_r2=True)
+        except (RuntimeError, ValueError):  # curve_fit did not converge for this candidate
+            continue
+        if np.isfinite(r2) and (best is None or r2 > best.r2):
+            best = Variogram(model, name, float(r2), center, gamma)
+    if best is None:
+        raise DataError("variogram: no candidate model could be fitted")
+    return best
+
+
+def krige_points(x_m, y_m, values, targets_x, targets_y, model: gs.CovModel, neighbours: int,
+                 max_distance: float = np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """Moving-neighbourhood ordinary kriging at target points; returns (estimate, variance).
+
+    Targets whose nearest sample is farther than ``max_distance`` [m] get NaN.
+    """
+    pts = np.column_stack([np.asarray(x_m, float), np.asarray(y_m, float)])
+    z = np.asarray(values, float)
+    tgt = np.column_stack([np.asarray(targets_x, float).ravel(), np.asarray(targets_y, float).ravel()])
+    k = int(min(neighbours, z.size))
+    tree = cKDTree(pts)
+    dist, idx = tree.query(tgt, k=k, workers=-1)
+    dist, idx = dist.reshape(len(tgt), k), idx.reshape(len(tgt), k)
+    est = np.full(len(tgt), np.nan)
+    var = np.full(len(tgt), np.nan)
+    c0 = float(model.var)  # C(0) of the smooth field (nugget excluded)
+    nugget = float(model.nugget)
+    use = np.flatnonzero(dist[:, 0] <= max_distance)
+    eye = np.eye(k)
+    for start in range(0, use.size, _BLOCK):
+        rows = use[start:start + _BLOCK]
+        nb = pts[idx[rows]]  # (m, k, 2)
+        dij = np.linalg.norm(nb[:, :, None, :] - nb[:, None, :, :], axis=-1)
+        a = np.ones((rows.size, k + 1, k + 1))
+        a[:, :k, :k] = model.covariance(dij) + nugget * eye
+        a[:, k, k] = 0.0
+        b = np.ones((rows.size, k + 1))
+        b[:, :k] = model.covariance(dist[rows])
+        sol = np.linalg.solve(a, b[..., None])[..., 0]
+        lam, mu = sol[:, :k], sol[:, k]
+        est[rows] = np.einsum("mk,mk->m", lam, z[idx[rows]])
+        var[rows] = c0 - np.einsum("mk,mk->m", lam, b[:, :k]) - mu
+    return est, np.maximum(var, 0.0)
+
+
+def idw_points(x_m, y_m, values, targets_x, targets_y, power: float, neighbours: int,
+               max_distance: float = np.inf) -> np.ndarray:
+    """Inverse-distance weighting over the ``neighbours`` nearest samples (exact at sample points)."""
+    pts = np.column_stack([np.asarray(x_m, float), np.asarray(y_m, float)])
+    z = np.asarray(values, float)
+    tgt = np.column_stack([np.asarray(targets_x, float).ravel(), np.asarray(targets_y, float).ravel()])
+    k = int(min(neighbours, z.size))
+    dist, idx = cKDTree(pts).query(tgt, k=k)
+    dist, idx = dist.reshape(len(tgt), k), idx.reshape(len(tgt), k)
+    with np.errstate(divide="ignore"):
+        w = 1.0 / dist**power
+    hit = np.isinf(w)
+    w = np.where(hit.any(axis=1, keepdims=True), hit.astype(float), w)  # a sample on the node wins
+    out = np.sum(w * z[idx], axis=1) / np.sum(w, axis=1)
+    out[dist[:, 0] > max_distance] = np.nan
+    return out
+
+
+@dataclass(frozen=True)
+class MapGrid:
+    """A gridded map. Arrays are ``(ny, nx)`` with row 0 at the *north* edge (GeoTIFF order).
+
+    ``x_m`` / ``y_m`` are cell-centre coordinates (``y_m`` descending); ``resolution_m`` the cell size.
+    """
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    resolution_m: float
+    value: np.ndarray
+    variance: np.ndarray
+    method: str  # "ordinary kriging" or "idw"
+    variogram: Variogram | None
+    warnings: tuple[str, ...] = ()
+
+    def sample(self, x, y) -> np.ndarray:
+        """Value of the cell containing each point (NaN outside the grid)."""
+        ix = np.floor((np.asarray(x, float) - (self.x_m[0] - self.resolution_m / 2)) / self.resolution_m)
+        iy = np.floor(((self.y_m[0] + self.resolution_m / 2) - np.asarray(y, float)) / self.resolution_m)
+        ok = (ix >= 0) & (ix < self.x_m.size) & (iy >= 0) & (iy < self.y_m.size)
+        out = np.full(np.shape(ix), np.nan)
+        out[ok] = self.value[iy[ok].astype(int), ix[ok].astype(int)]
+        return out
+
+
+def grid_axes(x_min: float, x_max: float, y_min: float, y_max: float, resolution_m: float):
+    """Cell-centre axes covering the box, snapped to multiples of the resolution; y descending."""
+    x0 = np.floor(x_min / resolution_m) * resolution_m
+    y1 = np.ceil(y_max / resolution_m) * resolution_m
+    nx = max(1, int(np.ceil((x_max - x0) / resolution_m)))
+    ny = max(1, int(np.ceil((y1 - y_min) / resolution_m)))
+    return x0 + (np.arange(nx) + 0.5) * resolution_m, y1 - (np.arange(ny) + 0.5) * resolution_m
+
+
+def krige_grid(x_m, y_m, values, resolution_m: float, params: KrigingParams, *, bounds=None,
+               seed: int = 0, variogram: Variogram | None = None) -> MapGrid:
+    """Map point values to a grid of ``resolution_m`` cells over ``bounds`` (default the samples' box).
+
+    ``bounds`` is ``(x_min, y_min, x_max, y_max)`` in metres. Ordinary kriging with a fitted (or given)
+    variogram; IDW with a warning below ``params.idw_min_points`` samples.
+    """
+    x, y, z = (np.asarray(a, float).ravel() for a in (x_m, y_m, values))
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+    x, y, z = x[ok], y[ok], z[ok]
+    if z.size == 0:
+        raise DataError("nothing to map: no valid samples")
+    if not resolution_m > 0:
+        raise DataError(f"map resolution must be > 0 m, got {resolution_m:g}")
+    b = bounds or (x.min(), y.min(), x.max(), y.max())
+    gx, gy = grid_axes(b[0], b[2], b[1], b[3], resolution_m)
+    xx, yy = np.meshgrid(gx, gy)
+    warnings: list[str] = []
+    if z.size < params.idw_min_points:
+        warnings.append(f"only {z.size} samples (< {params.idw_min_points}): inverse-distance weighting, "
+                        "no kriging variance")
+        val = idw_points(x, y, z, xx, yy, params.idw_power, params.neighbours, params.max_extrapolation)
+        return MapGrid(gx, gy, resolution_m, val.reshape(xx.shape), np.full(xx.shape, np.nan), "idw", None,
+                       tuple(warnings))
+    vario = variogram or fit_variogram(x, y, z, params, seed=seed)
+    est, var = krige_points(x, y, z, xx, yy, vario.model, params.neighbours, params.max_extrapolation)
+    return MapGrid(gx, gy, resolution_m, est.reshape(xx.shape), var.reshape(xx.shape), "ordinary kriging",
+                   vario, tuple(warnings))

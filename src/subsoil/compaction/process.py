@@ -1,0 +1,214 @@
+"""From a log to bulk-density samples at the reference depth: read, georeference, invert, clean.
+
+Two log formats are read:
+
+- the subsoil run log (SQLite, :mod:`subsoil.runlog`): cycles with ``draught_n``, ``moisture_pct``,
+  ``depth_measured_m``, ``setpoint_depth_m``, ``speed_m_s``, ...; GNSS as raw NMEA sentences;
+- a plain CSV from another logger, one row per sample, header with (at least) the columns of
+  :data:`CSV_REQUIRED` and optionally :data:`CSV_OPTIONAL` (units in the names)::
+
+      t_s,lat_deg,lon_deg,depth_m,draught_n,moisture_pct[,speed_m_s,fix_quality,hdop,setpoint_depth_m]
+
+Bulk density at the logged depth comes from inverting the draught model; it is corrected to the
+reference depth along the assumed linear profile ``rho_ref = rho(d) - g (d - d_ref)``. With
+``depth_source="setpoint"`` the logged depth is ignored and the set depth is assumed (what a survey
+without a depth sensor would do; case (a) of the paper's point).
+
+Bad records (malformed NMEA, GNSS gaps, NaN or unparsable values) are skipped and counted; the counts
+go into :attr:`Samples.counts` and one warning line (:meth:`Samples.warning`).
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pyproj import CRS
+
+from ..errors import DataError
+from .clean import gate_mask, thin_mask, trim_mask
+from .georef import from_utm, place_tine
+from .model import DraughtModel
+from .nmea import GnssFixes, NmeaCounts, parse_nmea
+from .settings import ProcessingParams
+
+__all__ = ["CSV_REQUIRED", "CSV_OPTIONAL", "CompactionLog", "read_log", "Samples", "process_log",
+           "DEPTH_SOURCES"]
+
+CSV_REQUIRED = ("t_s", "lat_deg", "lon_deg", "depth_m", "draught_n", "moisture_pct")
+CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "setpoint_depth_m")
+DEPTH_SOURCES = ("measured", "setpoint")
+N_PER_KN = 1000.0
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+# run-log cycle columns carried into the samples (every logged number)
+_RUNLOG_COLUMNS = ("t_s", "setpoint_depth_m", "depth_measured_m", "depth_true_m", "lvdt_v", "ultrasonic_m",
+                   "command_v", "hitch_status_pct", "draught_n", "moisture_pct", "speed_m_s", "saturated")
+
+
+@dataclass(frozen=True)
+class CompactionLog:
+    """A log as arrays: ``cycles`` (name -> (n,) float array, depth in ``depth_measured_m``) and GNSS."""
+
+    path: str
+    kind: str  # "runlog" or "csv"
+    cycles: dict
+    fixes: GnssFixes
+    malformed_rows: int = 0
+    meta: dict = field(default_factory=dict)
+
+
+def _fixes_from_rows(t, lat, lon, quality, hdop) -> GnssFixes:
+    ok = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & (quality != 0)
+    nan = np.full(int(ok.sum()), np.nan)
+    return GnssFixes(t[ok], lat[ok], lon[ok], np.where(np.isfinite(quality[ok]), quality[ok], 1).astype(int),
+                     hdop[ok], nan, nan.copy(), nan.copy(), nan.copy(),
+                     NmeaCounts(gga=int(ok.sum()), no_fix=int((~ok & np.isfinite(t)).sum())))
+
+
+def _read_csv(path: Path) -> CompactionLog:
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = [h.strip() for h in next(reader, [])]
+            rows = list(reader)
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not a text CSV log") from None
+    missing = [c for c in CSV_REQUIRED if c not in header]
+    if missing:
+        raise DataError(f"{path}: CSV log lacks column '{missing[0]}' (needs {', '.join(CSV_REQUIRED)})")
+    cols = [c for c in CSV_REQUIRED + CSV_OPTIONAL if c in header]
+    where = [header.index(c) for c in cols]
+    data = np.full((len(rows), len(cols)), np.nan)
+    bad = np.zeros(len(rows), bool)
+    for i, row in enumerate(rows):
+        try:
+            data[i] = [float(row[j]) if row[j].strip() else np.nan for j in where]
+        except (ValueError, IndexError):
+            bad[i] = True
+    data = data[~bad]
+    c = {name: data[:, k] for k, name in enumerate(cols)}
+    n = data.shape[0]
+    quality = c.get("fix_quality", np.ones(n))
+    hdop = c.get("hdop", np.full(n, np.nan))
+    fixes = _fixes_from_rows(c["t_s"], c["lat_deg"], c["lon_deg"], quality, hdop)
+    cycles = {"t_s": c["t_s"], "depth_measured_m": c["depth_m"], "draught_n": c["draught_n"],
+              "moisture_pct": c["moisture_pct"], "speed_m_s": c.get("speed_m_s", np.full(n, np.nan)),
+              "setpoint_depth_m": c.get("setpoint_depth_m", np.full(n, np.nan))}
+    return CompactionLog(str(path), "csv", cycles, fixes, int(bad.sum()))
+
+
+def _read_runlog(path: Path) -> CompactionLog:
+    from ..runlog import RunLogReader  # noqa: PLC0415
+
+    with RunLogReader(path) as log:
+        cyc = log.cycles(list(_RUNLOG_COLUMNS))
+        fixes = parse_nmea(log.nmea())
+        meta = dict(log.meta)
+    return CompactionLog(str(path), "runlog", cyc, fixes, 0, meta)
+
+
+def read_log(path: str | Path) -> CompactionLog:
+    """Read a subsoil run log (SQLite) or a CSV log; unreadable files raise :class:`DataError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such log file")
+    with path.open("rb") as fh:
+        head = fh.read(16)
+    if head == _SQLITE_MAGIC:
+        return _read_runlog(path)
+    if b"\x00" in head:
+        raise DataError(f"{path}: neither a subsoil run log nor a CSV log")
+    return _read_csv(path)
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Mapped samples: ``points`` (name -> (n,) array, UTM ``easting_m``/``northing_m`` of the tine)."""
+
+    points: dict
+    crs: CRS
+    counts: dict
+    reference_depth_m: float
+    depth_source: str
+    model: DraughtModel
+
+    def __len__(self) -> int:
+        return int(self.points["easting_m"].size)
+
+    @property
+    def bad_records(self) -> int:
+        c = self.counts
+        return c["malformed_rows"] + c["nmea_malformed"] + c["gnss_gap"] + c["nan_values"] + c["hdop"]
+
+    def warning(self) -> str | None:
+        """One line about the skipped bad records, or None when there were none."""
+        if not self.bad_records:
+            return None
+        c = self.counts
+        parts = [f"{c[k]} {label}" for k, label in (("nmea_malformed", "malformed NMEA lines"),
+                                                    ("malformed_rows", "malformed CSV rows"),
+                                                    ("gnss_gap", "samples in GNSS gaps"),
+                                                    ("hdop", "samples with poor HDOP"),
+                                                    ("nan_values", "samples with NaN values")) if c[k]]
+        return f"skipped {self.bad_records} bad records ({', '.join(parts)}); mapped the other {len(self)}"
+
+
+def _track_ids(t_s: np.ndarray, gap_s: float) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(np.diff(t_s) > gap_s)]) if t_s.size else np.zeros(0)
+
+
+def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
+                reference_depth_m: float | None = None, depth_source: str = "measured") -> Samples:
+    """Bulk-density samples at the reference depth from a log (see module docstring)."""
+    if depth_source not in DEPTH_SOURCES:
+        raise ValueError(f"depth_source must be one of {DEPTH_SOURCES}, got {depth_source!r}")
+    d_ref = p.reference_depth if reference_depth_m is None else float(reference_depth_m)
+    if not d_ref > 0:
+        raise DataError(f"reference depth must be > 0 m, got {d_ref:g}")
+    cyc = {k: np.asarray(v, float) for k, v in log.cycles.items()}
+    n_total = cyc["t_s"].size
+    depth_key = "depth_measured_m" if depth_source == "measured" else "setpoint_depth_m"
+    depth = cyc[depth_key]
+    counts = {"cycles": n_total, "malformed_rows": log.malformed_rows,
+              "nmea_malformed": log.fixes.counts.malformed, "nmea_no_fix": log.fixes.counts.no_fix}
+    finite = np.isfinite(cyc["t_s"]) & np.isfinite(cyc["draught_n"]) & np.isfinite(cyc["moisture_pct"]) \
+        & np.isfinite(depth)
+    counts["nan_values"] = int(n_total - finite.sum())
+    if depth_source == "setpoint" and counts["nan_values"] == n_total and n_total:
+        raise DataError(f"{log.path}: log has no set depth, so depth cannot be ignored")
+    idx = np.flatnonzero(finite)
+    if len(log.fixes) < 2:
+        raise DataError(f"{log.path}: no GNSS track (fewer than two valid GGA fixes)")
+    place = place_tine(cyc["t_s"][idx], log.fixes, antenna_to_tine_m=p.antenna_to_tine,
+                       max_gap_s=p.max_gnss_gap, heading_window_s=p.heading_window)
+    counts["gnss_gap"] = place.n_gap
+    idx = idx[place.index]
+    e, n, head, qual, hdop = place.easting_m, place.northing_m, place.heading_deg, place.quality, place.hdop
+    hdop_ok = ~(hdop > p.max_hdop)
+    counts["hdop"] = int((~hdop_ok).sum())
+    gate, gcounts = gate_mask(cyc["speed_m_s"][idx], depth[idx], p)
+    counts.update(gcounts)
+    keep = hdop_ok & gate
+    idx, e, n, head, qual, hdop = idx[keep], e[keep], n[keep], head[keep], qual[keep], hdop[keep]
+
+    d_used = depth[idx]
+    rho_at_depth = model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used)
+    rho_ref = rho_at_depth - p.depth_gradient * (d_used - d_ref)
+    trim = trim_mask(rho_ref, p.trim_sd)
+    counts["trimmed"] = int((~trim).sum())
+    idx, e, n, head, qual, hdop = idx[trim], e[trim], n[trim], head[trim], qual[trim], hdop[trim]
+    rho_at_depth, rho_ref, d_used = rho_at_depth[trim], rho_ref[trim], d_used[trim]
+    thin = thin_mask(e, n, p.thin_spacing, _track_ids(cyc["t_s"][idx], p.max_gnss_gap))
+    counts["thinned"] = int((~thin).sum())
+    sel = np.flatnonzero(thin)
+    lat, lon = from_utm(e[sel], n[sel], place.crs)
+    points = {"easting_m": e[sel], "northing_m": n[sel], "lat_deg": lat, "lon_deg": lon}
+    for k, v in cyc.items():
+        points[k] = v[idx[sel]]
+    points.update({"heading_deg": head[sel], "fix_quality": qual[sel].astype(float), "hdop": hdop[sel],
+                   "depth_used_m": d_used[sel], "bulk_density_at_depth": rho_at_depth[sel],
+                   "bulk_density_ref": rho_ref[sel]})
+    counts["mapped"] = int(sel.size)
+    return Samples(points, place.crs, counts, d_ref, depth_source, model)

@@ -1,0 +1,84 @@
+"""The compaction presets: processing gates, kriging and the survey twin (``presets/compaction/*.toml``).
+
+Read with :mod:`importlib.resources` and validated by :func:`subsoil.config.build`, like the machine and
+field presets. A user passes a shipped name or a TOML path of their own.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from ..config import build, param
+from ..errors import ConfigError
+from .kriging import KrigingParams
+
+__all__ = ["ProcessingParams", "MappingSettings", "load_mapping_settings", "read_compaction_preset"]
+
+
+@dataclass(frozen=True)
+class ProcessingParams:
+    """Section ``[processing]``: from logged cycles to bulk-density samples at the reference depth."""
+
+    reference_depth: float = param("m", gt=0, doc="depth the map is made for")
+    depth_gradient: float = param("Mg/m^3/m", doc="bulk-density change per metre deeper (depth correction)")
+    antenna_to_tine: float = param("m", doc="tine distance behind the GNSS antenna along the heading")
+    min_speed: float = param("m/s", ge=0)
+    max_speed: float = param("m/s", gt=0)
+    min_depth: float = param("m", ge=0)
+    max_depth: float = param("m", gt=0)
+    trim_sd: float = param("1", gt=0, doc="outlier trim in standard deviations")
+    thin_spacing: float = param("m", ge=0, doc="least track distance between kept samples")
+    max_gnss_gap: float = param("s", gt=0)
+    max_hdop: float = param("1", gt=0)
+    heading_window: float = param("s", gt=0)
+    resolution: float = param("m", gt=0, doc="default map cell size")
+
+    def __post_init__(self) -> None:
+        if not self.min_speed < self.max_speed:
+            raise ConfigError("processing: need min_speed < max_speed")
+        if not self.min_depth < self.max_depth:
+            raise ConfigError("processing: need min_depth < max_depth")
+
+
+@dataclass(frozen=True)
+class MappingSettings:
+    processing: ProcessingParams
+    kriging: KrigingParams
+
+
+def read_compaction_preset(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
+    """Table and display name of a compaction preset (shipped name or TOML path)."""
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text:
+        path = Path(text)
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such settings file")
+        where, data = str(path), path.read_bytes()
+    else:
+        res = resources.files("subsoil") / "presets" / "compaction" / f"{text}.toml"
+        if not res.is_file():
+            raise ConfigError(f"unknown compaction preset '{text}'")
+        where, data = f"compaction preset '{text}'", res.read_bytes()
+    try:
+        return tomllib.loads(data.decode("utf-8")), where
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+
+
+def _section(table: dict, name: str, where: str) -> dict:
+    if name not in table:
+        raise ConfigError(f"{where}: missing section '[{name}]'")
+    return table[name]
+
+
+def load_mapping_settings(name_or_path: str | Path = "mapping") -> MappingSettings:
+    """Processing and kriging settings (default the shipped ``mapping`` preset)."""
+    table, where = read_compaction_preset(name_or_path)
+    return MappingSettings(
+        processing=build(ProcessingParams, _section(table, "processing", where), where=where, section="processing"),
+        kriging=build(KrigingParams, _section(table, "kriging", where), where=where, section="kriging"),
+    )

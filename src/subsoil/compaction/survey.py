@@ -1,0 +1,266 @@
+"""The compaction survey on the twin: a 2-D field, survey lines driven by the closed loop, a run log.
+
+The true soil is a 2-D field over ``field_length x field_width`` (x east along the lines, y north
+across them), on a grid of ``truth_resolution`` cells:
+
+- dry bulk density at the reference depth: a GSTools random field (``[soil]`` statistics) plus
+  compaction zones: headlands (the turning strips at both ends of the lines) and wheel-track lanes of
+  earlier traffic crossing the lines, each a smooth raised-cosine excess so the truth is mappable;
+- the bulk-density depth gradient: the preset's mean plus a random field, so the soil at another depth
+  is *not* exactly the reference-depth soil shifted by a known constant: this is why a map at a fixed
+  depth needs the tine kept at that depth, and what the depth correction cannot fully undo;
+- moisture: a GSTools random field.
+
+Survey lines are driven back and forth by the closed-loop twin (:func:`subsoil.sim.closed_loop.run_pass`,
+one batch row per line), recording at ``log_rate``. At each record the tine's position on the line gives
+the true soil, the true depth gives the true draught (draught model of the soil preset), and the
+loggers add their noise: load cell (relative), NIR moisture (absolute) and RTK GNSS at the antenna,
+``antenna_to_tine`` ahead of the tine, written as GGA and RMC sentences at a real location.
+The log is the subsoil run log (:mod:`subsoil.runlog`), the same as the real-time loop writes.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass
+from pathlib import Path
+
+import gstools as gs
+import numpy as np
+from scipy.interpolate import RegularGridInterpolator
+
+from ..config import build, param
+from ..errors import ConfigError, DataError
+from ..plant.soil import SoilParams, draught_n, realise_soil_grid
+from .georef import from_utm, to_utm, utm_crs
+from .nmea import format_gga, format_rmc
+from .settings import read_compaction_preset
+
+__all__ = ["SurveyParams", "ZoneParams", "SurveySettings", "load_survey_settings", "SoilTruth", "realise_truth",
+           "LineRecords", "drive_lines", "write_survey_log", "line_positions"]
+
+
+@dataclass(frozen=True)
+class SurveyParams:
+    """Section ``[survey]`` of the survey preset."""
+
+    field_length: float = param("m", gt=0, doc="along the survey lines (east)")
+    field_width: float = param("m", gt=0, doc="across the survey lines (north)")
+    lines: int = param("1", gt=0)
+    line_spacing: float = param("m", gt=0)
+    speed: float = param("m/s", gt=0)
+    setpoint_depth: float = param("m", gt=0)
+    log_rate: float = param("Hz", gt=0)
+    truth_resolution: float = param("m", gt=0, doc="cell size of the true soil field")
+    origin_lat: float = param("deg", ge=-80, le=84, doc="south-west corner of the field (UTM range)")
+    origin_lon: float = param("deg", ge=-180, le=180)
+    gnss_noise: float = param("m", ge=0, doc="RTK position noise, standard deviation per axis")
+    gnss_hdop: float = param("1", gt=0, doc="HDOP written in GGA")
+    gnss_satellites: int = param("1", gt=3)
+    antenna_to_tine: float = param("m", doc="true antenna-to-tine distance on the twin")
+    turn_time: float = param("s", ge=0, doc="headland turn between lines (nothing logged)")
+    depth_sensor: str = param("", choices=("wheel", "ultrasonic"))
+    field_preset: str = param("", doc="field preset of the terrain (surface, clods, ...)")
+    machine_preset: str = param("", doc="machine preset")
+
+
+@dataclass(frozen=True)
+class ZoneParams:
+    """Section ``[zones]``: compaction zones and depth-gradient variation of the survey field."""
+
+    headland_width: float = param("m", ge=0)
+    headland_excess: float = param("Mg/m^3", ge=0)
+    lane_spacing: float = param("m", gt=0, doc="distance between wheel-track lanes crossing the lines")
+    lane_offset: float = param("m", ge=0, doc="x of the first lane")
+    lane_gauge: float = param("m", gt=0, doc="distance between the two wheel tracks of a lane")
+    lane_half_width: float = param("m", gt=0, doc="half-width of a wheel track's raised-cosine excess")
+    lane_excess: float = param("Mg/m^3", ge=0)
+    depth_gradient_sd: float = param("Mg/m^3/m", ge=0, doc="spatial sd of the bulk-density depth gradient")
+    depth_gradient_corr_length: float = param("m", gt=0)
+
+
+@dataclass(frozen=True)
+class SurveySettings:
+    survey: SurveyParams
+    zones: ZoneParams
+    soil: SoilParams
+
+
+def load_survey_settings(name_or_path: str | Path = "survey") -> SurveySettings:
+    """The survey preset (default the shipped ``survey``)."""
+    table, where = read_compaction_preset(name_or_path)
+    out = {}
+    for name, cls in (("survey", SurveyParams), ("zones", ZoneParams), ("soil", SoilParams)):
+        if name not in table:
+            raise ConfigError(f"{where}: missing section '[{name}]'")
+        out[name] = build(cls, table[name], where=where, section=name)
+    return SurveySettings(**out)
+
+
+# --- the true soil ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SoilTruth:
+    """True soil on a grid: arrays ``(ny, nx)`` indexed ``[iy, ix]``, x east, y north, from the SW corner."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    bulk_density_ref: np.ndarray  # Mg m^-3 at the soil's reference depth
+    depth_gradient: np.ndarray  # Mg m^-3 per m
+    moisture_pct: np.ndarray
+    reference_depth_m: float
+
+    def _interp(self, grid: np.ndarray, x, y) -> np.ndarray:
+        f = RegularGridInterpolator((self.y_m, self.x_m), grid, bounds_error=False, fill_value=None)
+        return f(np.column_stack([np.ravel(y), np.ravel(x)])).reshape(np.shape(x))
+
+    def at(self, x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bilinear (bulk density at the reference depth, depth gradient, moisture) at points."""
+        return (self._interp(self.bulk_density_ref, x, y), self._interp(self.depth_gradient, x, y),
+                self._interp(self.moisture_pct, x, y))
+
+
+def _raised_cosine(distance: np.ndarray, half_width: float) -> np.ndarray:
+    # 1 at the centre, 0 from half_width on, smooth (C1) in between
+    u = np.clip(np.abs(distance) / half_width, 0.0, 1.0)
+    return 0.5 * (1.0 + np.cos(np.pi * u))
+
+
+def zone_excess(x_m: np.ndarray, length_m: float, z: ZoneParams) -> np.ndarray:
+    """Compaction excess [Mg m^-3] as a function of x: headlands at both ends plus wheel-track lanes."""
+    x = np.asarray(x_m, float)
+    out = np.zeros_like(x)
+    if z.headland_width > 0:
+        # full excess inside the headland, tapering over a quarter of its width into the field
+        taper = max(z.headland_width / 4, 1e-9)
+        edge = np.minimum(x, length_m - x)
+        out += z.headland_excess * np.where(edge <= z.headland_width, 1.0,
+                                            _raised_cosine(edge - z.headland_width, taper))
+    centres = np.arange(z.lane_offset, length_m, z.lane_spacing)
+    for c in centres:
+        for track in (c - z.lane_gauge / 2, c + z.lane_gauge / 2):
+            out += z.lane_excess * _raised_cosine(x - track, z.lane_half_width)
+    return out
+
+
+def realise_truth(s: SurveySettings, *, rng: np.random.Generator) -> SoilTruth:
+    """One random survey field (see module docstring)."""
+    sv, z, soil = s.survey, s.zones, s.soil
+    res = sv.truth_resolution
+    x = np.arange(0.0, sv.field_length + res / 2, res)
+    y = np.arange(0.0, sv.field_width + res / 2, res)
+    rho, w = realise_soil_grid(soil, x, y, rng=rng)
+    rho = rho + zone_excess(x, sv.field_length, z)[None, :]
+    if z.depth_gradient_sd > 0:
+        model = gs.Gaussian(dim=2, var=z.depth_gradient_sd**2, len_scale=z.depth_gradient_corr_length)
+        srf = gs.SRF(model, mean=soil.bulk_density_depth_gradient, seed=int(rng.integers(0, 2**31 - 1)))
+        grad = np.asarray(srf((x, y), mesh_type="structured"), float).T
+    else:
+        grad = np.full_like(rho, soil.bulk_density_depth_gradient)
+    return SoilTruth(x, y, rho, grad, w, soil.reference_depth)
+
+
+# --- the survey lines --------------------------------------------------------------------------
+def line_positions(sv: SurveyParams) -> np.ndarray:
+    """Northing offsets [m] of the lines: centred in the field at ``line_spacing``."""
+    span = (sv.lines - 1) * sv.line_spacing
+    if span > sv.field_width:
+        raise DataError(f"{sv.lines} lines at {sv.line_spacing:g} m spacing ({span:g} m) do not fit the "
+                        f"{sv.field_width:g} m wide field")
+    return (sv.field_width - span) / 2 + np.arange(sv.lines) * sv.line_spacing
+
+
+@dataclass(frozen=True)
+class LineRecords:
+    """What the twin did on each line: arrays (lines, n) except ``s_m`` (n,), distance along the line."""
+
+    s_m: np.ndarray
+    depth_true_m: np.ndarray
+    depth_measured_m: np.ndarray
+    command_v: np.ndarray
+    lvdt_v: np.ndarray | None
+    ultrasonic_m: np.ndarray | None
+    setpoint_depth_m: float
+
+
+def drive_lines(sv: SurveyParams, controller, *, seed: int, machine=None, field=None) -> LineRecords:
+    """Drive every line once with the closed-loop twin (one batch row per line)."""
+    from ..machine import load_machine  # noqa: PLC0415 (the simulator is heavy; load only to drive)
+    from ..plant.field import load_field  # noqa: PLC0415
+    from ..sim.closed_loop import run_pass  # noqa: PLC0415
+
+    machine = machine or load_machine(sv.machine_preset)
+    field = field or load_field(sv.field_preset)
+    res = run_pass(machine, field, controller, speed_m_s=sv.speed, length_m=sv.field_length, batch=sv.lines,
+                   seed=seed, setpoint_depth_m=sv.setpoint_depth, sensor=sv.depth_sensor,
+                   output_rate_hz=sv.log_rate)
+    s = np.asarray(res.x_m, float)
+    s = s - s[0]
+    return LineRecords(s, np.asarray(res.depth_true_m), np.asarray(res.depth_measured_m), np.asarray(res.command_v),
+                       getattr(res, "lvdt_v", None), getattr(res, "ultrasonic_m", None), float(res.setpoint_depth_m))
+
+
+def _start_time(sv: SurveyParams) -> _dt.datetime:
+    # a fixed, documented epoch: the log is reproducible from its seed
+    return _dt.datetime(2004, 5, 4, 10, 0, 0, tzinfo=_dt.timezone.utc)
+
+
+def write_survey_log(path: str | Path, s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
+                     rng: np.random.Generator, controller_json: dict | None, meta: dict | None = None) -> dict:
+    """Sample the truth along the lines, add sensor noise and write the run log; return a summary.
+
+    Line ``i`` runs east for even ``i`` and west for odd ``i`` (back and forth), at northing
+    ``line_positions(sv)[i]`` from the field's south-west corner.
+    """
+    from ..runlog import RunLogWriter  # noqa: PLC0415
+
+    sv, soil = s.survey, s.soil
+    ys = line_positions(sv)
+    crs = utm_crs(sv.origin_lat, sv.origin_lon)
+    e0, n0 = to_utm(sv.origin_lat, sv.origin_lon, crs)
+    n_lines, n = lines.depth_true_m.shape
+    if n_lines != sv.lines:
+        raise DataError(f"twin drove {n_lines} lines, survey has {sv.lines}")
+    dt = 1.0 / sv.log_rate
+    duration = (n - 1) * dt
+    start = _start_time(sv)
+    mode = "auto" if controller_json is not None else "manual"
+    info = {"kind": "compaction-survey", "field_origin_utm": [float(e0), float(n0)], "crs": f"EPSG:{crs.to_epsg()}",
+            "line_northings_m": ys.tolist(), "machine_preset": sv.machine_preset, "controller": controller_json,
+            "start_time": start.isoformat()}
+    info.update(meta or {})
+    cycles = 0
+    with RunLogWriter(path, meta=info) as log:
+        for i in range(n_lines):
+            east = i % 2 == 0
+            x_tine = lines.s_m if east else sv.field_length - lines.s_m
+            y_tine = np.full(n, ys[i])
+            heading = 90.0 if east else 270.0
+            rho_ref, grad, w = truth.at(x_tine, y_tine)
+            depth = lines.depth_true_m[i]
+            d_true = draught_n(soil, rho_ref, w, depth, depth_gradient=grad)
+            d_meas = d_true * (1.0 + soil.load_cell_noise * rng.standard_normal(n))
+            w_meas = w + soil.moisture_sensor_noise * rng.standard_normal(n)
+            h = np.radians(heading)
+            ant_e = e0 + x_tine + sv.antenna_to_tine * np.sin(h) + sv.gnss_noise * rng.standard_normal(n)
+            ant_n = n0 + y_tine + sv.antenna_to_tine * np.cos(h) + sv.gnss_noise * rng.standard_normal(n)
+            lat, lon = from_utm(ant_e, ant_n, crs)
+            t0 = i * (duration + sv.turn_time)
+            log.event(t0, "line", {"index": i, "northing_m": float(ys[i]), "direction": "east" if east else "west"})
+            for k in range(n):
+                t = t0 + k * dt
+                when = start + _dt.timedelta(seconds=t)
+                log.nmea(t, format_gga(when, lat[k], lon[k], quality=4, satellites=sv.gnss_satellites,
+                                       hdop=sv.gnss_hdop))
+                log.nmea(t, format_rmc(when, lat[k], lon[k], speed_m_s=sv.speed, course_deg=heading))
+                row = {"t_s": t, "mode": mode, "setpoint_depth_m": lines.setpoint_depth_m,
+                       "depth_measured_m": lines.depth_measured_m[i, k], "depth_true_m": depth[k],
+                       "command_v": lines.command_v[i, k], "draught_n": d_meas[k], "moisture_pct": w_meas[k],
+                       "speed_m_s": sv.speed}
+                if lines.lvdt_v is not None:
+                    row["lvdt_v"] = lines.lvdt_v[i, k]
+                if lines.ultrasonic_m is not None:
+                    row["ultrasonic_m"] = lines.ultrasonic_m[i, k]
+                log.cycle(**row)
+                cycles += 1
+    return {"path": str(path), "cycles": cycles, "lines": n_lines, "crs": f"EPSG:{crs.to_epsg()}",
+            "origin_utm": (float(e0), float(n0))}

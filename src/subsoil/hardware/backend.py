@@ -1,0 +1,63 @@
+"""The one interface of the real-time loop's backends, and the frame of sensor readings they return.
+
+A backend is the machine as the loop sees it: :meth:`Backend.read` returns the latest sensor
+readings, :meth:`Backend.write` sends the hitch command (or stops commanding), :meth:`Backend.close`
+releases it. Backends: ``sim`` (the twin), ``isobus`` (python-can), ``replay`` (a recorded run log).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+__all__ = ["SensorFrame", "Backend", "NAN"]
+
+NAN = math.nan
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """Sensor readings of one control cycle (SI units; NaN where a sensor is absent).
+
+    ``t_s`` is the time of the readings (s since the run started). On the twin it is simulated time,
+    in a replay the logged time, on a tractor the loop's clock when the readings were taken; the
+    safety checks work on it, so a replay repeats their decisions exactly.
+
+    ``age_s`` is how old the newest sensor sample is (s) — the watchdog's input. ``saturated`` is the
+    hitch's own limit report (anti-windup). ``hitch_fault`` is a reason text when the hitch channel
+    itself failed (e.g. status older than the timeout on ISOBUS): the loop must not command then.
+    """
+
+    t_s: float
+    lvdt_v: float
+    ultrasonic_m: float = NAN
+    draught_n: float = NAN
+    moisture_pct: float = NAN
+    speed_m_s: float = NAN
+    depth_true_m: float = NAN
+    hitch_status_pct: float = NAN
+    saturated: bool = False
+    hitch_fault: str | None = None
+    age_s: float = 0.0
+    nmea: tuple[str, ...] = field(default_factory=tuple)
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """What the loop calls every cycle."""
+
+    #: Short name for logs and messages ("sim", "isobus", "replay").
+    name: str
+
+    def read(self) -> SensorFrame:
+        """Latest readings. Called once per cycle, before :meth:`write`."""
+        ...
+
+    def write(self, command_v: float | None) -> None:
+        """Send the hitch set point (V of the set-point scale); ``None`` stops commanding."""
+        ...
+
+    def close(self) -> None:
+        """Stop commanding and release the device (idempotent)."""
+        ...

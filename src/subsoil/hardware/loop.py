@@ -1,0 +1,245 @@
+"""The fixed-rate real-time loop: read, convert, check, control, write, log.
+
+Scheduling uses absolute deadlines ``t_k = start + k T`` (never ``last + T``), so timing errors do
+not accumulate: after N cycles the loop is at ``N T`` however late single wake-ups were. Each wait
+sleeps until ``busy_wait_s`` before the deadline and spins the rest, because ``time.sleep`` wakes
+0.1-1 ms late on a general-purpose kernel. Jitter is the lateness of each wake-up; an *overrun* is
+a cycle that was still busy at the next deadline: the missed slots are skipped (counted), never run
+back to back, so the command rate stays bounded.
+
+The controller gets the nominal period ``T`` as ``dt`` (it was discretised for it) and the frame's
+``saturated`` flag as ``saturated=`` when its ``step`` accepts it (the anti-windup flag of
+:class:`subsoil.controllers.pid.PID`).
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers.safety import SafetySupervisor, Verdict
+from .backend import Backend, SensorFrame
+from .convert import DepthConversion
+
+__all__ = ["ControlLoop", "LoopStats", "CycleRecord", "VirtualClock"]
+
+
+class VirtualClock:
+    """A clock that only moves when slept on: runs the loop as fast as the computer can."""
+
+    def __init__(self, start_s: float = 0.0) -> None:
+        self.now_s = float(start_s)
+
+    def __call__(self) -> float:
+        return self.now_s
+
+    def sleep(self, duration_s: float) -> None:
+        if duration_s > 0:
+            self.now_s += duration_s
+
+
+@dataclass
+class CycleRecord:
+    """What one cycle did (also what the live display shows)."""
+
+    k: int
+    t_s: float
+    mode: str
+    depth_m: float
+    setpoint_m: float
+    command_v: float | None
+    frame: SensorFrame
+    verdict: Verdict
+
+
+@dataclass
+class LoopStats:
+    """Timing and outcome of a run."""
+
+    period_s: float
+    cycles: int = 0
+    overruns: int = 0
+    skipped: int = 0
+    lateness_s: list[float] = field(default_factory=list)
+    compute_s: list[float] = field(default_factory=list)
+    faults: list = field(default_factory=list)
+
+    def jitter_percentile_ms(self, q: float) -> float:
+        """Percentile ``q`` (0-100) of wake-up lateness (ms); NaN before the first cycle."""
+        return float(np.percentile(np.asarray(self.lateness_s) * 1e3, q)) if self.lateness_s else math.nan
+
+    def summary(self) -> dict:
+        lat = np.asarray(self.lateness_s) * 1e3
+        comp = np.asarray(self.compute_s) * 1e3
+        return {
+            "cycles": self.cycles,
+            "overruns": self.overruns,
+            "skipped_slots": self.skipped,
+            "period_ms": self.period_s * 1e3,
+            "jitter_p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
+            "jitter_p99_ms": float(np.percentile(lat, 99)) if lat.size else None,
+            "jitter_max_ms": float(lat.max()) if lat.size else None,
+            "compute_p99_ms": float(np.percentile(comp, 99)) if comp.size else None,
+            "faults": [{"kind": f.kind, "reason": f.reason, "t_s": f.t_s, "cleared_t_s": f.cleared_t_s}
+                       for f in self.faults],
+        }
+
+
+class ControlLoop:
+    """Run a controller against a backend at a fixed rate.
+
+    Parameters
+    ----------
+    backend : Backend
+    controller : Controller
+        Anything with ``step(measurement, setpoint, dt[, saturated=])`` returning volts.
+    conversion : DepthConversion
+        LVDT volts -> depth.
+    supervisor : SafetySupervisor
+    rate_hz, setpoint_m : float
+        Control rate (Hz) and depth set point (m).
+    log : RunLogWriter, optional
+        Every cycle, fault and clearing is recorded.
+    clock, sleep : callables
+        Monotonic seconds and sleep; default :func:`time.monotonic` / :func:`time.sleep`. Pass a
+        :class:`VirtualClock` and its ``sleep`` (with ``busy_wait_s=0``) to run faster than real time.
+    busy_wait_s : float
+        Final part of each wait spent spinning (s).
+    on_cycle : callable, optional
+        Called with each :class:`CycleRecord` (live display); keep it short.
+    """
+
+    def __init__(self, backend: Backend, controller, conversion: DepthConversion, supervisor: SafetySupervisor,
+                 *, rate_hz: float, setpoint_m: float, log=None, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep, busy_wait_s: float = 0.0,
+                 on_cycle: Callable[[CycleRecord], None] | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate must be a positive number of Hz, got {rate_hz!r}")
+        self.backend, self.controller, self.conversion = backend, controller, conversion
+        self.supervisor, self.log = supervisor, log
+        self.period_s = 1.0 / rate_hz
+        self.setpoint_m = float(setpoint_m)
+        self.clock, self.sleep, self.busy_wait_s = clock, sleep, float(busy_wait_s)
+        self.on_cycle = on_cycle
+        self._stop = threading.Event()
+        step = getattr(controller, "step")
+        try:
+            params = inspect.signature(step).parameters
+            self._takes_saturated = "saturated" in params or any(
+                p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        except (TypeError, ValueError):
+            self._takes_saturated = False
+        self._was_auto = True
+        self.stats = LoopStats(self.period_s)
+
+    def stop(self) -> None:
+        """Ask the loop to end after the current cycle (thread- and signal-safe)."""
+        self._stop.set()
+
+    # --- timing -------------------------------------------------------------------------------
+    def _wait_until(self, deadline: float) -> float:
+        remaining = deadline - self.clock()
+        if remaining > self.busy_wait_s:
+            self.sleep(remaining - self.busy_wait_s)
+        if self.busy_wait_s > 0:
+            while self.clock() < deadline:
+                pass
+        return self.clock()
+
+    # --- one cycle ----------------------------------------------------------------------------
+    def _controller_mode(self, auto: bool, hold_v: float | None) -> None:
+        # keep the controller bumpless: it tracks the command that goes out while not in auto
+        c = self.controller
+        if not auto and hold_v is not None and hasattr(c, "set_manual"):
+            c.set_manual(hold_v)
+        elif auto and not self._was_auto and hasattr(c, "set_auto"):
+            c.set_auto()
+        self._was_auto = auto
+
+    def cycle(self, k: int) -> CycleRecord:
+        """Run cycle ``k`` now: read, convert, check, control, write, log."""
+        frame = self.backend.read()
+        depth = self.conversion.depth_from_volts(frame.lvdt_v)
+        verdict = self.supervisor.check(frame, depth)
+        auto = verdict.mode == "auto"
+        self._controller_mode(auto, verdict.command_v)
+        kw = {"saturated": bool(frame.saturated)} if self._takes_saturated else {}
+        if auto:
+            out = self.controller.step(depth, self.setpoint_m, self.period_s, **kw)
+            command = float(np.asarray(out, float).reshape(-1)[0])
+            self.supervisor.accept(command)
+        else:
+            # the controller tracks the command that goes out (set_manual above) while its input is
+            # valid, so auto resumes without a jump; 'safe' sends nothing
+            command = verdict.command_v
+            if math.isfinite(depth) and command is not None and hasattr(self.controller, "set_manual"):
+                self.controller.step(depth, self.setpoint_m, self.period_s, **kw)
+        self.backend.write(command)
+        if self.log is not None:
+            self._log(frame, depth, command, verdict)
+        self.stats.faults.extend(verdict.raised)
+        rec = CycleRecord(k, frame.t_s, verdict.mode, depth, self.setpoint_m, command, frame, verdict)
+        if self.on_cycle is not None:
+            self.on_cycle(rec)
+        return rec
+
+    def _log(self, frame: SensorFrame, depth: float, command: float | None, verdict: Verdict) -> None:
+        log = self.log
+        for s in frame.nmea:
+            log.nmea(frame.t_s, s)
+        for f in verdict.raised:
+            f.log_id = log.fault(f.t_s, f.kind, f.reason)
+        for f in verdict.cleared:
+            if f.log_id is not None:
+                log.fault_cleared(f.log_id, f.cleared_t_s)
+        log.cycle(t_s=frame.t_s, mode=verdict.mode, setpoint_depth_m=self.setpoint_m, depth_measured_m=depth,
+                  depth_true_m=frame.depth_true_m, lvdt_v=frame.lvdt_v, ultrasonic_m=frame.ultrasonic_m,
+                  command_v=command, hitch_status_pct=frame.hitch_status_pct, draught_n=frame.draught_n,
+                  moisture_pct=frame.moisture_pct, speed_m_s=frame.speed_m_s, saturated=int(frame.saturated),
+                  fault=verdict.fault_text)
+
+    # --- the loop -----------------------------------------------------------------------------
+    def run(self, *, duration_s: float | None = None, cycles: int | None = None) -> LoopStats:
+        """Run until ``duration_s`` of schedule, ``cycles`` cycles, :meth:`stop`, or the backend ends.
+
+        A backend ends the run by raising :class:`StopIteration` from ``read`` (a replay at its end).
+        The command stops (``write(None)``) when the loop ends, however it ends.
+        """
+        n_max = math.inf if cycles is None else int(cycles)
+        if duration_s is not None:
+            n_max = min(n_max, int(round(duration_s / self.period_s)))
+        T, st = self.period_s, self.stats
+        start = self.clock()
+        k = 0
+        try:
+            while k < n_max and not self._stop.is_set():
+                deadline = start + k * T
+                woke = self._wait_until(deadline)
+                st.lateness_s.append(max(woke - deadline, 0.0))
+                try:
+                    self.cycle(k)
+                except StopIteration:
+                    break
+                st.cycles += 1
+                done = self.clock()
+                st.compute_s.append(done - woke)
+                nxt = k + 1
+                if done > start + nxt * T:  # still busy at the next deadline: skip the missed slots
+                    st.overruns += 1
+                    late_slots = int(math.floor((done - start) / T)) + 1
+                    st.skipped += late_slots - nxt
+                    nxt = late_slots
+                k = nxt
+        finally:
+            try:
+                self.backend.write(None)
+            finally:
+                if self.log is not None:
+                    self.log.flush()
+        return st

@@ -1,0 +1,117 @@
+"""Safety supervisor: one fault-injection test per fault, with the documented reaction and recovery."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from subsoil.controllers.safety import SafetySupervisor
+from subsoil.hardware.backend import SensorFrame
+from subsoil.hardware.settings import load_realtime
+
+S = load_realtime().safety
+T = 1 / 30.0
+HOLD_V = 5.0
+
+
+def depth_of(v: float) -> float:
+    return 0.6 - 0.1 * v  # the linear test LVDT of tests/hardware/rt_helpers.py
+
+
+def good(k: int, v: float | None = None) -> SensorFrame:
+    # a live LVDT: changes every sample by a fraction of a millivolt
+    return SensorFrame(t_s=k * T, lvdt_v=4.5 + (1e-4 * (k % 7)) if v is None else v)
+
+
+def run(sup, frames):
+    verdicts = []
+    for f in frames:
+        verdicts.append(sup.check(f, depth_of(f.lvdt_v) if math.isfinite(f.lvdt_v) else math.nan))
+    return verdicts
+
+
+def supervisor(**changes):
+    return SafetySupervisor(dataclasses.replace(S, **changes), hold_command_v=HOLD_V)
+
+
+def test_no_fault_on_a_live_plausible_sensor():
+    vs = run(supervisor(), [good(k) for k in range(300)])
+    assert {v.mode for v in vs} == {"auto"} and all(v.command_v is None for v in vs)
+
+
+def test_nan_raises_the_hitch_and_recovers_only_after_clear_time():
+    sup = supervisor(safe_state="raise")
+    frames = [good(k) for k in range(30)] + [good(k, math.nan) for k in range(30, 33)] + [good(k) for k in range(33, 90)]
+    vs = run(sup, frames)
+    assert vs[30].mode == "fault" and [f.kind for f in vs[30].raised] == ["nan"]
+    assert vs[30].command_v == S.raise_command  # documented reaction of 'raise'
+    # cause gone at k = 33; auto again after clear_time of good readings, not before
+    back = next(k for k in range(33, 90) if vs[k].mode == "auto")
+    assert math.isclose((back - 33) * T, S.clear_time, abs_tol=T + 1e-12)
+    assert vs[back].cleared[0].kind == "nan" and vs[back].cleared[0].cleared_t_s == pytest.approx(back * T)
+
+
+def test_stuck_sensor_after_stuck_time_and_hold_state():
+    sup = supervisor(safe_state="hold")
+    sup.accept(6.25)  # the controller's last command before the fault
+    n_stuck = int(S.stuck_time / T) + 5
+    vs = run(sup, [good(0)] + [good(k, 4.4) for k in range(1, n_stuck + 1)])
+    first = next(k for k, v in enumerate(vs) if v.mode != "auto")
+    # stuck from k = 1; flagged once the reading has not moved for stuck_time
+    assert math.isclose((first - 1) * T, S.stuck_time, abs_tol=T + 1e-12)
+    assert vs[first].raised[0].kind == "stuck" and vs[first].command_v == 6.25  # hold keeps the last command
+
+
+def test_out_of_range_lvdt_and_depth():
+    vs = run(supervisor(), [good(0), good(1, S.lvdt_max + 0.5)])
+    assert vs[1].mode == "fault" and vs[1].raised[0].kind == "range" and "outside" in vs[1].raised[0].reason
+    sup = supervisor()
+    f = SensorFrame(t_s=0.0, lvdt_v=4.0)
+    v = sup.check(f, S.depth_max + 0.1)  # volts plausible, depth not
+    assert v.raised[0].kind == "range" and "depth" in v.raised[0].reason
+
+
+def test_rate_of_change_glitch():
+    jump_v = 2.0  # 0.2 m of depth in one 33 ms sample: 6 m/s
+    vs = run(supervisor(), [good(0), good(1), good(2, 4.5 + jump_v)])
+    assert [f.kind for f in vs[2].raised] == ["rate"] and vs[2].mode == "fault"
+
+
+def test_watchdog_on_stale_sensor_data():
+    vs = run(supervisor(), [good(0), dataclasses.replace(good(1), age_s=S.watchdog_timeout * 1.5)])
+    assert vs[1].raised[0].kind == "watchdog" and vs[1].mode == "fault"
+
+
+def test_bus_silence_stops_commanding_even_in_manual():
+    sup = supervisor()
+    sup.set_manual(3.0)
+    v = sup.check(dataclasses.replace(good(0), hitch_fault="Rear Hitch Status is 0.35 s old"), depth_of(4.5))
+    assert v.mode == "safe" and v.command_v is None and v.raised[0].kind == "bus"
+
+
+def test_operator_override_and_return_to_auto():
+    sup = supervisor()
+    sup.set_manual(7.0)
+    v = sup.check(good(0), depth_of(good(0).lvdt_v))
+    assert (v.mode, v.command_v) == ("manual", 7.0)
+    sup.set_auto()
+    assert sup.check(good(1), depth_of(good(1).lvdt_v)).mode == "auto"
+    with pytest.raises(ValueError, match="manual command must be finite"):
+        sup.set_manual(math.nan)
+
+
+def test_intermittent_cause_restarts_the_clear_timer():
+    sup = supervisor()
+    frames = [good(0), good(1, math.nan)]
+    # alternate good and bad: the cause never stays absent for clear_time, so the fault never clears
+    frames += [good(k, math.nan if k % 10 == 0 else None) for k in range(2, 100)]
+    vs = run(sup, frames)
+    assert all(v.mode == "fault" for v in vs[1:])
+    assert len(sup.history) == 1  # one fault, held, not re-raised every time
+
+
+def test_limit_status_is_saturation_not_a_fault():
+    v = supervisor().check(dataclasses.replace(good(0), saturated=True), depth_of(4.5))
+    assert v.mode == "auto" and not v.active

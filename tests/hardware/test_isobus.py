@@ -1,0 +1,168 @@
+"""ISOBUS end to end on a python-can virtual bus: frames, mapping, following, bus silence, limit status."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from pathlib import Path
+
+import can
+import cantools
+import numpy as np
+import pytest
+from rt_helpers import LINEAR
+
+import subsoil.hardware as hw_pkg
+from subsoil.controllers.safety import SafetySupervisor
+from subsoil.hardware.isobus import HitchCodec, HitchStatus, IsobusBackend, open_bus
+from subsoil.hardware.loop import ControlLoop
+from subsoil.hardware.settings import load_realtime
+from subsoil.hardware.tractor_ecu import HitchWorldSensors, TractorEcuSimulator
+from subsoil.errors import HardwareError
+from subsoil.machine import load_machine
+from subsoil.runlog import RunLogReader, RunLogWriter
+
+RT = load_realtime()
+S = RT.isobus
+DBC = Path(hw_pkg.__file__).with_name("isobus_hitch.dbc")
+_channels = itertools.count()
+
+
+@pytest.fixture
+def rig():
+    """A tractor ECU and our backend on a fresh virtual channel; torn down after the test."""
+    channel = f"subsoil-test-{next(_channels)}-{time.monotonic_ns()}"
+    ecu = TractorEcuSimulator(load_machine().hitch_model(), S, open_bus("virtual", channel)).start()
+    sensors = HitchWorldSensors(ecu, LINEAR, RT.loop.setpoint_depth, lvdt_noise_v=1e-4,
+                                rng=np.random.default_rng(3))
+    backend = IsobusBackend(S, sensors, open_bus("virtual", channel))
+    yield ecu, backend
+    backend.close()
+    ecu.stop()
+
+
+def test_frames_decode_with_cantools_to_the_intended_values():
+    db = cantools.database.load_file(DBC)  # the shipped file, read independently of the codec
+    codec = HitchCodec(S)
+    frame = codec.command_frame(6.0)  # 6 V of 0-10 V -> 60 %
+    assert frame.is_extended_id
+    assert frame.arbitration_id == (S.priority << 26) | (65090 << 8) | S.source_address
+    assert cantools.j1939.pgn_from_frame_id(frame.arbitration_id) == 65090
+    msg = db.get_message_by_frame_id(frame.arbitration_id)
+    d = msg.decode(frame.data, decode_choices=False)
+    assert d["RearHitchPositionCommand"] == pytest.approx(60.0)
+    assert frame.data[1] == 150  # byte 2: 60 % / 0.4 %/bit
+    assert frame.data[0] == 0xFF and frame.data[2:] == b"\xff" * 6  # other fields "not available"
+    st = codec.status_frame(HitchStatus(position_pct=42.0, in_work=1, limit_status=2, exit_code=5))
+    assert st.arbitration_id == (S.priority << 26) | (65093 << 8) | S.tractor_address
+    d = db.get_message_by_frame_id(st.arbitration_id).decode(st.data, decode_choices=False)
+    assert d["RearHitchPosition"] == pytest.approx(42.0) and st.data[0] == 105
+    assert (d["RearHitchInWorkIndication"], d["RearHitchPositionLimitStatus"], d["RearHitchExitReasonCode"]) == (1, 2, 5)
+    back = codec.decode_status(st)
+    assert back.saturated and not back.faulty
+
+
+def test_volts_percent_mapping_round_trips_within_half_a_bit():
+    codec = HitchCodec(S)
+    half_bit_v = 0.5 * 0.4 / 100 * abs(S.volts_at_100_pct - S.volts_at_0_pct)  # 0.02 V on 0-10 V
+    for v in np.linspace(S.volts_at_0_pct, S.volts_at_100_pct, 37):
+        pct = codec.quantise(codec.percent_from_volts(v))
+        assert abs(codec.volts_from_percent(pct) - v) <= half_bit_v + 1e-12
+    assert codec.percent_from_volts(S.volts_at_100_pct + 5) == 100.0  # clamped, never wraps the byte
+    assert codec.percent_from_volts(S.volts_at_0_pct - 5) == 0.0
+
+
+def test_unknown_interface_is_a_one_line_hardware_error():
+    with pytest.raises(HardwareError, match=r"cannot open CAN bus nosuchbus:can0"):
+        open_bus("nosuchbus", "can0")
+
+
+def test_simulated_hitch_follows_the_commands(rig):
+    ecu, backend = rig
+    deadline = time.monotonic() + 0.5
+    while backend.status_age_s() > S.status_timeout and time.monotonic() < deadline:
+        time.sleep(0.01)
+    target_v = 6.5
+    t_end = time.monotonic() + 3.5
+    while time.monotonic() < t_end:
+        backend.write(target_v)  # the loop refreshes the command every cycle
+        time.sleep(0.03)
+    codec = HitchCodec(S)
+    expected = codec.volts_from_percent(codec.quantise(codec.percent_from_volts(target_v)))
+    # 1.5 V step: hitch poles 1.4 and 3.7 1/s settle within 3 s to well under one 0.04 V bit
+    assert ecu.position_v() == pytest.approx(expected, abs=0.02)
+    assert backend.status.position_pct == pytest.approx(codec.percent_from_volts(expected), abs=0.4)
+    times = np.array([t for t, _ in ecu.commands])
+    gaps = np.diff(times)
+    # one command every 100 ms, on an absolute schedule
+    assert np.median(gaps) == pytest.approx(S.command_period, abs=0.01)
+    assert (times[-1] - times[0]) / (times.size - 1) == pytest.approx(S.command_period, rel=0.05)
+    assert all(p == pytest.approx(codec.quantise(codec.percent_from_volts(target_v))) for _, p in ecu.commands)
+
+
+def test_bus_silence_stops_commands_within_300_ms_and_logs_the_fault(rig, tmp_path):
+    ecu, backend = rig
+    sup = SafetySupervisor(RT.safety, hold_command_v=5.0)
+
+    class Hold:
+        fs = RT.loop.rate
+
+        def step(self, measurement, setpoint, dt, *, saturated=None):
+            return np.asarray(5.5)
+
+    silenced_at = {}
+
+    def silence_later():
+        time.sleep(1.0)
+        silenced_at["t"] = time.monotonic()
+        ecu.silence()
+
+    with RunLogWriter(tmp_path / "bus.sqlite", commit_interval_s=0.2) as log:
+        loop = ControlLoop(backend, Hold(), LINEAR, sup, rate_hz=RT.loop.rate, setpoint_m=RT.loop.setpoint_depth,
+                           log=log, busy_wait_s=RT.loop.busy_wait)
+        th = threading.Thread(target=silence_later)
+        th.start()
+        loop.run(duration_s=2.0)
+        th.join()
+    last_status = max(t for t, _ in ecu.statuses)
+    assert last_status <= silenced_at["t"] + 0.005
+    last_command = max(t for t, _ in ecu.commands)
+    assert last_command > silenced_at["t"] - S.command_period - 0.02  # it was commanding until then
+    assert last_command - last_status <= S.status_timeout + 0.01, "commands went on after the status timeout"
+    with RunLogReader(tmp_path / "bus.sqlite") as r:
+        faults, c = r.faults(), r.cycles()
+    bus = [f for f in faults if f["kind"] == "bus"]
+    assert bus and "Rear Hitch Status is" in bus[-1]["reason"] and bus[-1]["cleared_t_s"] is None
+    after = c["mode"][-10:]
+    assert set(after) == {"safe"} and np.all(np.isnan(c["command_v"][-10:]))
+
+
+def test_limit_status_is_reported_as_saturation(rig):
+    ecu, backend = rig
+    ecu.limit_high_pct = 55.0
+    t_end = time.monotonic() + 0.6
+    while time.monotonic() < t_end:
+        backend.write(8.0)  # 80 %: beyond the tractor's 55 % limit
+        time.sleep(0.03)
+    frame = backend.read()
+    assert frame.saturated and frame.hitch_fault is None
+    assert backend.status.limit_status == 2
+    ecu.limit_high_pct = None
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        backend.write(5.0)
+        time.sleep(0.03)
+    assert not backend.read().saturated
+
+
+def test_no_command_before_the_first_status(rig):
+    ecu, backend = rig
+    ecu.silence()
+    time.sleep(S.status_timeout + 0.05)  # statuses sent before silence are now stale
+    n0 = len(ecu.commands)
+    for _ in range(10):
+        backend.write(6.0)
+        time.sleep(0.03)
+    assert len(ecu.commands) == n0
+    assert backend.read().hitch_fault is not None

@@ -15,8 +15,10 @@ from .config import build, param, read_preset
 from .errors import ConfigError
 from .plant.hitch import Hitch, HitchParams
 from .plant.tractor import Tractor, TractorParams
+from .sensors.ultrasonic import UltrasonicParams
+from .sensors.wheel import WheelParams
 
-__all__ = ["ModelParams", "Machine", "load_machine", "DEFAULT_MACHINE"]
+__all__ = ["ModelParams", "TyreParams", "Machine", "load_machine", "DEFAULT_MACHINE"]
 
 DEFAULT_MACHINE = "nh8160-subsoiler"
 
@@ -31,12 +33,23 @@ class ModelParams:
 
 
 @dataclass(frozen=True)
+class TyreParams:
+    """Section ``[tyres]``: how the tyres envelop the track (moving average over the contact patch)."""
+
+    contact_length_front: float = param("m", gt=0, doc="contact patch length of the front tyres")
+    contact_length_rear: float = param("m", gt=0, doc="contact patch length of the rear tyres")
+
+
+@dataclass(frozen=True)
 class Machine:
     """Everything a machine preset holds. Build with :func:`load_machine`."""
 
     hitch: HitchParams
     tractor: TractorParams
     model: ModelParams
+    tyres: TyreParams
+    wheel_sensor: WheelParams
+    ultrasonic: UltrasonicParams
 
     def hitch_model(self) -> Hitch:
         return Hitch(self.hitch)

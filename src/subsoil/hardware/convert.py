@@ -1,19 +1,21 @@
 """From LVDT volts to working depth: the wheel sensor's calibration and geometry.
 
-``depth = depth_from_frame_height(height_m(lvdt_v), wheel, sinkage)`` with the calibration polynomial
-and the pendulum-wheel geometry of :mod:`subsoil.sensors.wheel`; the sinkage correction (the heavy
-wheel sinks on wet soil and over-measures frame height) is applied there. The inverse direction
-(depth -> volts) is what a simulated tractor needs to synthesise readings.
+``depth = depth_from_frame_height(calibration.height_m(lvdt_v), wheel)`` with the calibration
+polynomial and the pendulum-wheel geometry of :mod:`subsoil.sensors.wheel` (the sinkage correction
+— the heavy wheel sinks on wet soil and over-measures frame height — is applied there). A conversion
+is described by a JSON-able ``spec`` that goes into the run log's metadata, so a replay converts the
+logged volts with exactly the same numbers. The inverse direction (depth -> volts) is what a
+simulated tractor needs to synthesise readings.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import DataError, ModelError
 
 __all__ = ["DepthConversion"]
 
@@ -30,11 +32,15 @@ class DepthConversion:
         Frame height (m) -> LVDT volts (the calibration's inverse).
     depth_m : callable
         Frame height (m) -> working depth (m, positive below the surface), sinkage corrected.
+    spec : dict
+        JSON description from which :meth:`from_spec` rebuilds the same conversion (empty for ad hoc
+        conversions, which then cannot be replayed from a log).
     """
 
     height_m: Callable[[np.ndarray], np.ndarray]
     volts: Callable[[np.ndarray], np.ndarray]
     depth_m: Callable[[np.ndarray], np.ndarray]
+    spec: dict = field(default_factory=dict)
 
     def depth_from_volts(self, lvdt_v: float) -> float:
         """Measured working depth (m) of one LVDT reading (V); NaN stays NaN."""
@@ -45,24 +51,64 @@ class DepthConversion:
         """LVDT volts that read as ``depth_m`` (inverse of :meth:`depth_from_volts`)."""
         # depth(h) of a rigid frame is affine in h (the tine hangs a fixed distance below the frame),
         # so two points invert it exactly; checked at a third point.
-        h0, h1 = 0.0, 1.0
-        d0, d1 = (float(np.asarray(self.depth_m(np.asarray(h)))) for h in (h0, h1))
+        d0, d1, dm = (float(np.asarray(self.depth_m(np.asarray(h)))) for h in (0.0, 1.0, 0.5))
         slope = d1 - d0
-        if slope == 0 or abs(float(np.asarray(self.depth_m(np.asarray(0.5)))) - (d0 + d1) / 2) > 1e-9:
+        if slope == 0 or abs(dm - (d0 + d1) / 2) > 1e-9:
             raise ModelError("depth_from_frame_height is not affine in the frame height: cannot invert it")
-        h = h0 + (depth_m - d0) / slope
-        return float(np.asarray(self.volts(np.asarray(h))))
+        return float(np.asarray(self.volts(np.asarray((depth_m - d0) / slope))))
+
+    # --- from the wheel sensor ----------------------------------------------------------------
+    @classmethod
+    def from_wheel(cls, wheel_params, calibration) -> DepthConversion:
+        """The conversion of a wheel sensor (``WheelParams``) with an ``LvdtCalibration``."""
+        from ..sensors.wheel import depth_from_frame_height  # noqa: PLC0415
+
+        spec = {"kind": "wheel",
+                "calibration": {"coefficients": list(calibration.coefficients),
+                                "volts_range": list(calibration.volts_range),
+                                "residual_rms_m": calibration.residual_rms_m,
+                                "residual_max_m": calibration.residual_max_m},
+                "wheel": _params_dict(wheel_params)}
+        return cls(height_m=calibration.height_m, volts=calibration.volts,
+                   depth_m=lambda h: depth_from_frame_height(h, wheel_params), spec=spec)
 
     @classmethod
-    def from_machine(cls, machine, sinkage_correction_m: float) -> DepthConversion:
-        """Build from the machine preset's wheel sensor (``[wheel_sensor]``, :mod:`subsoil.sensors.wheel`)."""
-        try:
-            from ..sensors import wheel  # noqa: PLC0415 (written by the sensors engineer)
-        except ImportError as exc:  # pragma: no cover - only while the sensors package is incomplete
-            raise ModelError(f"the wheel sensor model is not available ({exc})") from None
-        params = getattr(machine, "wheel_sensor", None)
-        if params is None:
+    def from_machine(cls, machine) -> DepthConversion:
+        """Conversion from the machine preset alone: the calibration is a fit of the preset's own LVDT
+        characteristic (``lvdt_coefficients``) over the stroke — use a measured calibration when you
+        have one."""
+        from ..sensors.wheel import fit_calibration  # noqa: PLC0415
+
+        wp = getattr(machine, "wheel_sensor", None)
+        if wp is None:
             raise ModelError("machine preset has no [wheel_sensor] section: cannot convert LVDT volts to depth")
-        cal = wheel.calibration_of(params) if hasattr(wheel, "calibration_of") else params.calibration()
-        return cls(height_m=cal.height_m, volts=cal.volts,
-                   depth_m=lambda h: wheel.depth_from_frame_height(h, params, sinkage_correction_m))
+        h = np.linspace(wp.stroke_min, wp.stroke_max, len(wp.lvdt_coefficients) * 8 + 1)
+        return cls.from_wheel(wp, fit_calibration(h, wp.lvdt_volts(h), degree=max(1, len(wp.lvdt_coefficients) - 1)))
+
+    @classmethod
+    def from_spec(cls, spec: dict) -> DepthConversion:
+        """Rebuild the conversion a log's metadata describes."""
+        from ..sensors.wheel import LvdtCalibration, WheelParams  # noqa: PLC0415
+
+        try:
+            if spec.get("kind") != "wheel":
+                raise KeyError("kind")
+            c = spec["calibration"]
+            cal = LvdtCalibration(tuple(float(x) for x in c["coefficients"]), float(c["residual_rms_m"]),
+                                  float(c["residual_max_m"]), tuple(float(x) for x in c["volts_range"]))
+            w = dict(spec["wheel"])
+            w["lvdt_coefficients"] = tuple(w["lvdt_coefficients"])
+            params = WheelParams(**w)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise DataError(f"run log's depth conversion is unusable (bad or missing {exc})") from None
+        return cls.from_wheel(params, cal)
+
+
+def _params_dict(params) -> dict:
+    import dataclasses  # noqa: PLC0415
+
+    out = {}
+    for f in dataclasses.fields(params):
+        v = getattr(params, f.name)
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out

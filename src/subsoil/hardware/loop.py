@@ -136,6 +136,7 @@ class ControlLoop:
         except (TypeError, ValueError):
             self._takes_saturated = False
         self._was_auto = True
+        self._hitch_fault: str | None = None
         self.stats = LoopStats(self.period_s)
 
     def stop(self) -> None:
@@ -191,6 +192,10 @@ class ControlLoop:
 
     def _log(self, frame: SensorFrame, depth: float, command: float | None, verdict: Verdict) -> None:
         log = self.log
+        if frame.hitch_fault != self._hitch_fault:
+            # the hitch channel's state changes are events, so a replay can repeat them
+            log.event(frame.t_s, "hitch", frame.hitch_fault)
+            self._hitch_fault = frame.hitch_fault
         for s in frame.nmea:
             log.nmea(frame.t_s, s)
         for f in verdict.raised:

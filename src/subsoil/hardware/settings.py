@@ -14,7 +14,7 @@ from pathlib import Path
 from ..config import build, param
 from ..errors import ConfigError
 
-__all__ = ["LoopSettings", "SafetySettings", "IsobusSettings", "LogSettings", "RealtimeSettings",
+__all__ = ["LoopSettings", "SafetySettings", "IsobusSettings", "LogSettings", "SimRunSettings", "RealtimeSettings",
            "load_realtime", "DEFAULT_REALTIME"]
 
 DEFAULT_REALTIME = "default"
@@ -27,7 +27,6 @@ class LoopSettings:
     rate: float = param("Hz", gt=0, doc="control rate")
     busy_wait: float = param("s", ge=0, doc="final part of each wait spent spinning instead of sleeping")
     setpoint_depth: float = param("m", gt=0, doc="working depth set point")
-    sinkage_correction: float = param("m", ge=0, doc="mean wheel sinkage subtracted from frame height")
 
 
 @dataclass(frozen=True)
@@ -78,6 +77,14 @@ class LogSettings:
 
 
 @dataclass(frozen=True)
+class SimRunSettings:
+    """Section ``[sim]``: what ``subsoil run`` uses for the simulated machines."""
+
+    speed: float = param("m/s", gt=0, doc="forward speed of a sim run")
+    lvdt_noise: float = param("V", ge=0, doc="LVDT noise of the flat-ground virtual tractor")
+
+
+@dataclass(frozen=True)
 class RealtimeSettings:
     """Everything a realtime preset holds."""
 
@@ -85,6 +92,7 @@ class RealtimeSettings:
     safety: SafetySettings
     isobus: IsobusSettings
     log: LogSettings
+    sim: SimRunSettings
 
 
 def load_realtime(name_or_path: str | Path = DEFAULT_REALTIME) -> RealtimeSettings:

@@ -93,7 +93,7 @@ def run_pass(machine: Machine, field: FieldParams, controller: Controller | None
             j = k // decim
             t[j], x[j] = r.t_s, r.x_m[0]
             for name, value in (("depth_true_m", r.depth_true_m), ("depth_measured_m", measured),
-                                ("command_v", applied), ("surface_m", twin._at("soil", 0.0)),
+                                ("command_v", applied), ("surface_m", twin.surface_under_tine()),
                                 ("lvdt_v", r.lvdt_v), ("ultrasonic_m", r.ultrasonic_m), ("draught_n", r.draught_n),
                                 ("moisture_pct", r.moisture_pct), ("bulk_density", r.bulk_density),
                                 ("hitch_position_v", r.hitch_position_v)):

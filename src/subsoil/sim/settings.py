@@ -26,6 +26,7 @@ class SimSettings:
     band_split_order: int = param("1", ge=1, le=8)
     runs: int = param("1", ge=1)
     noise_buffer: int = param("samples", ge=16)
+    soil_spacing: float = param("m", gt=0)
 
     def __post_init__(self) -> None:
         ratio = self.plant_rate / self.control_rate

@@ -42,6 +42,8 @@ __all__ = ["Readings", "Twin", "SENSORS"]
 
 SENSORS = ("wheel", "ultrasonic")
 _DYNAMIC_INPUTS = COMBINED_INPUTS[:6]  # w1, dw1, w2, dw2, f_s, v (s_tool only enters the depth output)
+_SOIL, _RHO, _MOIST = 4, 5, 6           # rows of Twin._exogenous after the four tyre inputs
+_CHUNK = 256                            # plant steps sampled from the field at once
 
 
 @dataclass(frozen=True)
@@ -100,17 +102,24 @@ class Twin:
         # Field realisations, one per generator so the batch does not change them.
         surfaces = [realise_field(field, self.length, batch=1, rng=g) for g in gens]
         self.surface = _stack_surfaces(surfaces)
-        soils = [realise_soil(field.soil, self.surface.x, batch=1, rng=g) for g in gens]
-        self._rho = np.concatenate([s[0] for s in soils])
-        self._moisture = np.concatenate([s[1] for s in soils])
+        # Soil varies over metres: draw it on a coarse grid and interpolate linearly to the surface grid.
+        coarse = np.arange(self.surface.x[0], self.surface.x[-1] + self.settings.soil_spacing, self.settings.soil_spacing)
+        soils = [realise_soil(field.soil, coarse, batch=1, rng=g) for g in gens]
+        self._rho = np.stack([np.interp(self.surface.x, coarse, s[0][0]) for s in soils])
+        self._moisture = np.stack([np.interp(self.surface.x, coarse, s[1][0]) for s in soils])
         self.rng = BatchRNG(gens, self.settings.noise_buffer)
-        # Sensors and what they roll on / look at.
+        # Sensors and what they roll on / look at; the LVDT is calibrated once per machine, as in the
+        # paper, with its own stream so the calibration does not depend on the batch.
         self.wheel = WheelSensor(machine.wheel_sensor, field)
         self.ultrasonic = UltrasonicSensor(machine.ultrasonic, field)
+        self.calibration = self.wheel.calibrate(np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0].spawn(1)[0]))
         self._wheel_ground = self.wheel.prepare(self.surface)
         self._us_ground = self.ultrasonic.prepare(self.surface)
-        self._front_tyre = self.surface.tyre_input_profile(machine.tyres.contact_length_front)
-        self._rear_tyre = self.surface.tyre_input_profile(machine.tyres.contact_length_rear)
+        dx = self.surface.dx
+        self._tyres = {}
+        for name, contact in (("front", machine.tyres.contact_length_front), ("rear", machine.tyres.contact_length_rear)):
+            height = self.surface.tyre_enveloped(contact)
+            self._tyres[name] = (height, np.gradient(height, dx, axis=1))
         # Positions along the line relative to the tine (m ahead).
         self._ahead = {
             "front": tp.tine_behind_rear_axle + tp.wheelbase,
@@ -137,51 +146,70 @@ class Twin:
         """Back to the start of the pass, tine at the set depth, everything at rest."""
         hp = self.machine.hitch
         self.k = 0
-        self.t = 0.0
-        self._x0 = 0.0
-        u = self._inputs(0, np.zeros(self.batch), np.full(self.batch, hp.v_nominal))
+        self._chunk = -1
+        ex = self._exogenous(0)
+        self._force = np.zeros(self.batch)
+        u = self._inputs(ex, np.full(self.batch, hp.v_nominal))
         # static equilibrium of the discrete system for the first inputs: x = (I - Phi)^-1 Gamma u
         eye = np.eye(self._phi_t.shape[0])
         self.state = np.linalg.solve(eye - self._phi_t.T, self._gam_t.T @ u.T).T
-        y_tool = self.state @ self._y_row
-        self._y0 = self._at("soil", 0.0) - self.setpoint_depth - y_tool
-        frame_h = {n: self._frame_height(n) for n in ("wheel", "ultrasonic")}
-        self._wheel_state = self.wheel.initial_state(self.batch, frame_h["wheel"])
-        self._us_state = self.ultrasonic.initial_state(self.batch, frame_h["ultrasonic"])
-        self._lvdt = np.full(self.batch, np.nan)
-        self._us = np.full(self.batch, np.nan)
+        self._y0 = ex[_SOIL] - self.setpoint_depth - self.state @ self._y_row
+        self._force = self._soil_force(ex, self._depth(ex))
+        above = {n: self._frame_height(n) - self.surface.sample(g, np.full(self.batch, self._ahead[n]))
+                 for n, g in (("wheel", self._wheel_ground.ground), ("ultrasonic", self._us_ground.target))}
+        self._wheel_state = self.wheel.initial_state(self.batch, above["wheel"])
+        self._us_state = self.ultrasonic.initial_state(self.batch, above["ultrasonic"])
         self._sense(self.dt)
-        self._force = self._soil_force(self.depth_true())
+
+    @property
+    def t(self) -> float:
+        return self.k * self.dt
 
     @property
     def x_tine(self) -> float:
-        return self._x0 + self.speed * self.t
+        return self.speed * self.t
 
-    def _at(self, layer, ahead: float) -> np.ndarray:
-        return self.surface.sample(layer, np.full(self.batch, self.x_tine + ahead))
+    def _exogenous(self, k: int) -> np.ndarray:
+        """What the field imposes at plant step ``k``, whatever the machine does: (7, batch) rows
+        w1, dw1, w2, dw2, soil under the tine, bulk density, moisture.
 
-    def _inputs(self, k: int, force: np.ndarray, drive: np.ndarray) -> np.ndarray:
-        """Rows of (w1, dw1, w2, dw2, f_s, v - v_nominal) at plant step ``k`` (batch, 6)."""
-        x = np.full(self.batch, self._x0 + self.speed * k * self.dt)
-        xf, xr = x + self._ahead["front"], x + self._ahead["rear"]
-        w1, s1 = self.surface.sample_with_slope(self._front_tyre, xf)
-        w2, s2 = self.surface.sample_with_slope(self._rear_tyre, xr)
-        return np.column_stack([w1, s1 * self.speed, w2, s2 * self.speed, force, drive - self.machine.hitch.v_nominal])
+        The speed is constant, so every position is known in advance; they are sampled a chunk of
+        steps at a time (one vectorised call per layer instead of one per step).
+        """
+        chunk, j = divmod(k, _CHUNK)
+        if chunk != self._chunk:
+            x = self.speed * self.dt * (chunk * _CHUNK + np.arange(_CHUNK))
+            x = np.minimum(x, self.surface.x[-1] - self._ahead["front"])  # past the end: hold the last point
+            xf, xr = x + self._ahead["front"], x + self._ahead["rear"]
+            sample = self.surface.sample_common
+            (h1, g1), (h2, g2) = self._tyres["front"], self._tyres["rear"]
+            self._ex = np.stack([sample(h1, xf), self.speed * sample(g1, xf), sample(h2, xr),
+                                 self.speed * sample(g2, xr), sample("soil", x), sample(self._rho, x),
+                                 sample(self._moisture, x)])
+            self._chunk = chunk
+        return self._ex[:, :, j]
+
+    def _inputs(self, ex: np.ndarray, drive: np.ndarray) -> np.ndarray:
+        """Rows of (w1, dw1, w2, dw2, f_s, v - v_nominal), (batch, 6)."""
+        return np.column_stack([ex[0], ex[1], ex[2], ex[3], self._force, drive - self.machine.hitch.v_nominal])
 
     def _frame_height(self, sensor: str) -> np.ndarray:
-        """Absolute height of the sensor's frame point (m, up)."""
-        return self._y0 + self.machine.wheel_sensor.frame_to_tip + self.state @ self._frame_rows[sensor]
+        """Absolute height of the frame (the wheel arm's pivot level) above the sensor (m, up)."""
+        return self._y0 + self.machine.wheel_sensor.frame_to_tine_tip + self.state @ self._frame_rows[sensor]
+
+    def _depth(self, ex: np.ndarray) -> np.ndarray:
+        return ex[_SOIL] - (self._y0 + self.state @ self._y_row)
 
     def depth_true(self) -> np.ndarray:
-        return self._at("soil", 0.0) - (self._y0 + self.state @ self._y_row)
+        """True working depth of the tine now (m)."""
+        return self._depth(self._exogenous(self.k))
 
-    def _soil_force(self, depth: np.ndarray) -> np.ndarray:
-        rho, w = self._soil_here()
-        return vertical_force_n(draught_n(self.field.soil, rho, w, depth), self.field.soil)
+    def surface_under_tine(self) -> np.ndarray:
+        """Soil surface height under the tine now (m)."""
+        return self._exogenous(self.k)[_SOIL].copy()
 
-    def _soil_here(self) -> tuple[np.ndarray, np.ndarray]:
-        x = np.full(self.batch, self.x_tine)
-        return self.surface.sample(self._rho, x), self.surface.sample(self._moisture, x)
+    def _soil_force(self, ex: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        return vertical_force_n(draught_n(self.field.soil, ex[_RHO], ex[_MOIST], depth), self.field.soil)
 
     def _sense(self, dt: float) -> None:
         x = self.x_tine
@@ -194,54 +222,55 @@ class Twin:
 
     # ------------------------------------------------------------------------------------------
     def advance(self, command_v: np.ndarray | float, duration_s: float) -> Readings:
-        """Hold ``command_v`` (V, per field) for ``duration_s`` (a whole number of plant steps)."""
+        """Hold ``command_v`` (V, per field) for ``duration_s`` (a whole number of plant steps).
+
+        The vertical soil force is held over the call (it moves the tine by about 1.5 um per N, so a
+        control period's change does not matter), everything else is updated every plant step.
+        """
         steps = int(round(duration_s / self.dt))
         if steps < 1 or abs(steps * self.dt - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s!r} s is not a whole number of plant steps of {self.dt:g} s")
         v = np.broadcast_to(np.asarray(command_v, float), (self.batch,))
         hitch = self._hitch
         v0 = self.machine.hitch.v_nominal
+        absolute = np.empty((self.batch, 2))
         for _ in range(steps):
-            absolute = self.state[:, :2].copy()
+            absolute[:] = self.state[:, :2]
             absolute[:, 0] += v0
-            drive = hitch.drive(absolute, v)
-            u = self._inputs(self.k, self._force, drive)
+            u = self._inputs(self._exogenous(self.k), hitch.drive(absolute, v))
             self.state = self.state @ self._phi_t + u @ self._gam_t
-            absolute = self.state[:, :2].copy()
+            absolute[:] = self.state[:, :2]
             absolute[:, 0] += v0
             hitch.limit(absolute)
             self.state[:, 0] = absolute[:, 0] - v0
             self.state[:, 1] = absolute[:, 1]
             self.k += 1
-            self.t = self.k * self.dt
             self._sense(self.dt)
-            self._force = self._soil_force(self.depth_true())
+        ex = self._exogenous(self.k)
+        self._force = self._soil_force(ex, self._depth(ex))
         return self.readings()
 
     def readings(self) -> Readings:
         """Sensor outputs and truth now."""
         wp = self.machine.wheel_sensor
-        rho, w = self._soil_here()
-        depth = self.depth_true()
+        ex = self._exogenous(self.k)
+        depth = self._depth(ex)
         return Readings(
             t_s=self.t,
             x_m=np.full(self.batch, self.x_tine),
             depth_true_m=depth,
             lvdt_v=self._lvdt.copy(),
             ultrasonic_m=self._us.copy(),
-            depth_wheel_m=depth_from_frame_height(self.wheel.calibration.height_m(self._lvdt), wp,
-                                                  self.field.contact.sinkage_correction),
-            depth_ultrasonic_m=depth_from_frame_height(self._us, wp, 0.0),
-            draught_n=draught_n(self.field.soil, rho, w, depth),
-            moisture_pct=w,
-            bulk_density=rho,
+            depth_wheel_m=depth_from_frame_height(self.calibration.height_m(self._lvdt), wp),
+            depth_ultrasonic_m=depth_from_frame_height(self.ultrasonic.frame_height(self._us), wp, 0.0),
+            draught_n=draught_n(self.field.soil, ex[_RHO], ex[_MOIST], depth),
+            moisture_pct=ex[_MOIST].copy(),
+            bulk_density=ex[_RHO].copy(),
             hitch_position_v=self.state[:, 0] + self.machine.hitch.v_nominal,
         )
 
 
 def _stack_surfaces(surfaces: list[FieldSurface]) -> FieldSurface:
     """One batch surface from single-field realisations on the same grid."""
-    first = surfaces[0]
-    layers = {name: np.concatenate([getattr(s, name) for s in surfaces]) for name in ("soil", "tyre", "clods", "stubble")}
-    return type(first)(x=first.x, **layers, **{k: v for k, v in vars(first).items()
-                                                   if k not in ("x", "soil", "tyre", "clods", "stubble")})
+    layers = ("soil", "tyre", "clods", "stubble", "sinkage")
+    return FieldSurface(x=surfaces[0].x, **{name: np.concatenate([getattr(s, name) for s in surfaces]) for name in layers})

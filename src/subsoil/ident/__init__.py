@@ -1,1 +1,141 @@
-"""Frequency-domain identification of the hitch: multisine, errors-in-variables FRF, model fit."""
+"""Frequency-domain identification of the hitch: multisine, errors-in-variables FRF, model fit.
+
+The chain (Pintelon & Schoukens 2001, as the paper used it):
+
+1. :mod:`.multisine` designs a periodic, crest-factor optimised excitation;
+2. :mod:`.experiment` runs it on the twin, or reads and checks a measurement file;
+3. :mod:`.frf` estimates the nonparametric FRF and its variance from the periods;
+4. :mod:`.fit` fits a continuous-time model (NLS or ML), accounting for the DAC's hold.
+
+:func:`identify_data` and :func:`identify_twin` run the whole chain and return an
+:class:`IdentResult` whose ``model_json`` is the model file ``design`` and ``trial`` read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from ..errors import DataError
+from ..lti import to_json
+from .experiment import (Experiment, IdentSettings, load_settings, prepare, read_measurement, run_twin,
+                         write_measurement)
+from .fit import FitResult, fit_frf
+from .frf import FRF, detect_lines, estimate_frf, period_spectra
+
+__all__ = [
+    "IdentResult", "identify_experiment", "identify_data", "identify_twin", "load_settings",
+    "read_measurement", "write_measurement",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class IdentResult:
+    """Result of an identification.
+
+    Attributes
+    ----------
+    model : control.TransferFunction
+        Fitted continuous-time ``B(s)/A(s)``, tool height per set-point volt (m/V).
+    model_json : dict
+        Model JSON (architecture.md) with the fit record under ``meta``.
+    frf : FRF
+        Nonparametric errors-in-variables FRF.
+    fit : FitResult
+        The fit record (cost, iterations, standard deviations, poles, validation).
+    experiment : Experiment
+        The data the FRF came from.
+    """
+
+    model: control.TransferFunction
+    model_json: dict
+    frf: FRF
+    fit: FitResult
+    experiment: Experiment
+
+    def summary(self) -> dict:
+        """``--json`` output: the model JSON plus poles, DC gain, iterations, cost, std and the FRF."""
+        out = dict(self.model_json)
+        rec = self.fit.record()
+        out.update({
+            "poles": rec["poles"], "dc_gain": rec["dc_gain"], "iterations": rec["iterations"],
+            "cost": rec["cost"], "param_std": rec["param_std"],
+            "frf": {"f_hz": self.frf.f_hz.tolist(), "re": self.frf.G.real.tolist(),
+                    "im": self.frf.G.imag.tolist(), "std": self.frf.std_G.tolist()},
+        })
+        return out
+
+
+def _model_json(fit: FitResult, frf: FRF, exp: Experiment) -> dict:
+    meta = {
+        "source": "subsoil identify",
+        "data": exp.source or "measurement",
+        "fs_hz": frf.fs,
+        "samples_per_period": frf.n_samples,
+        "periods": frf.periods,
+        "discarded_periods": exp.discard,
+        "band_hz": [float(frf.f_hz.min()), float(frf.f_hz.max())],
+        "lines": int(frf.lines.size),
+        "fit": fit.record(),
+    }
+    if fit.delay_s:
+        meta["delay_s"] = fit.delay_s  # the tf itself carries no delay; design may add a Pade factor
+    if frf.distortion is not None:
+        meta["distortion"] = frf.distortion.summary()
+    if exp.limits is not None:
+        meta["hitch_limits"] = exp.limits.record()
+    return to_json(fit.model, input="V", output="m", meta=meta)
+
+
+def identify_experiment(exp: Experiment, *, order: tuple[int, int] = (0, 2), cost: str = "ml",
+                        integrator: bool = False, delay: bool = False, hold: str = "zoh",
+                        settings: IdentSettings | None = None) -> IdentResult:
+    """FRF and fit of an :class:`Experiment` (twin or prepared measurement)."""
+    settings = settings or load_settings()
+    n = exp.n_samples
+    start = exp.discard * n
+    stop = start + exp.periods * n
+    u, y = exp.u[start:stop], exp.y[start:stop]
+    lines = exp.lines
+    if lines is None:
+        lines = detect_lines(period_spectra(u, n), settings.fit.detection_snr, n)
+        if lines.size == 0:
+            raise DataError(f"input 'u' does not excite the system: no line stands "
+                            f"{settings.fit.detection_snr:g} dB above its noise")
+    frf = estimate_frf(u, y, n, exp.fs, lines)
+    fit = fit_frf(frf, order[0], order[1], cost=cost, integrator=integrator, delay=delay, hold=hold,
+                  sk_iterations=settings.fit.sk_iterations, max_iterations=settings.fit.max_iterations)
+    return IdentResult(model=fit.model, model_json=_model_json(fit, frf, exp), frf=frf, fit=fit, experiment=exp)
+
+
+def identify_data(t, u, y, period: int, *, discard: int = 1, fs: float | None = None,
+                  order: tuple[int, int] | None = None, cost: str | None = None, integrator: bool = False,
+                  delay: bool = False, hold: str = "zoh", settings: IdentSettings | None = None) -> IdentResult:
+    """Identify from measured ``t`` (s), ``u`` (V) and ``y`` (m) with ``period`` samples per period."""
+    settings = settings or load_settings()
+    exp = prepare(t, u, y, period, discard=discard, fs=fs,
+                  periodicity_tolerance=settings.fit.periodicity_tolerance)
+    order = order or (settings.fit.nb, settings.fit.na)
+    return identify_experiment(exp, order=order, cost=cost or settings.fit.cost, integrator=integrator,
+                               delay=delay, hold=hold, settings=settings)
+
+
+def identify_twin(machine, *, periods: int | None = None, seed: int = 0, cost: str = "ml",
+                  order: tuple[int, int] | None = None, settings: IdentSettings | None = None,
+                  noise_seed: int | None = None, hold: str = "zoh") -> IdentResult:
+    """Run the multisine experiment on the twin of ``machine`` and identify the hitch from it."""
+    settings = settings or load_settings()
+    exp = run_twin(machine, settings, periods=periods, seed=seed, noise_seed=noise_seed)
+    order = order or (settings.fit.nb, settings.fit.na)
+    return identify_experiment(exp, order=order, cost=cost, hold=hold, settings=settings)
+
+
+def true_parameters(sys) -> np.ndarray:
+    """``(b_0..b_nb, a_0..a_{na-1})`` of a continuous SISO tf with monic denominator (for tests)."""
+    tf = control.tf(sys)
+    num = np.atleast_1d(np.squeeze(tf.num[0][0])).astype(float)
+    den = np.atleast_1d(np.squeeze(tf.den[0][0])).astype(float)
+    num, den = num / den[0], den / den[0]
+    return np.concatenate([num[::-1], den[1:][::-1]])

@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..errors import SpecError
 
@@ -216,11 +215,64 @@ def _lp_objective(phases, lines, amplitudes, n_samples, p):
     return f, grad
 
 
+def _lbfgs(fun, x0, *, max_iterations: int, memory: int = 8, gtol: float = 1e-9):
+    """Minimise a smooth ``fun(x) -> (f, grad)`` by L-BFGS with a backtracking Armijo line search.
+
+    Hand-written on purpose: scipy's L-BFGS-B/BFGS route their small dense updates through
+    multi-threaded OpenBLAS, which on a loaded 2-core machine made phase optimisation 20x slower
+    than these few vector operations.
+    """
+    x = np.asarray(x0, float).copy()
+    f, g = fun(x)
+    s_hist, y_hist = [], []
+    for _ in range(max_iterations):
+        if np.max(np.abs(g)) < gtol:
+            break
+        # two-loop recursion: d = -H g with the limited-memory inverse Hessian
+        q = g.copy()
+        alphas = []
+        for s_i, y_i in zip(reversed(s_hist), reversed(y_hist)):
+            a_i = (s_i @ q) / (y_i @ s_i)
+            alphas.append(a_i)
+            q -= a_i * y_i
+        if y_hist:
+            q *= (s_hist[-1] @ y_hist[-1]) / (y_hist[-1] @ y_hist[-1])
+        for (s_i, y_i), a_i in zip(zip(s_hist, y_hist), reversed(alphas)):
+            q += (a_i - (y_i @ q) / (y_i @ s_i)) * s_i
+        d = -q
+        slope = g @ d
+        if slope >= 0:  # not a descent direction: restart from steepest descent
+            s_hist.clear()
+            y_hist.clear()
+            d, slope = -g, -(g @ g)
+        step = 1.0
+        for _ls in range(30):
+            x_new = x + step * d
+            f_new, g_new = fun(x_new)
+            if f_new <= f + 1e-4 * step * slope:
+                break
+            step *= 0.5
+        else:
+            break  # no decrease along d: converged to round-off
+        s_k, y_k = x_new - x, g_new - g
+        if y_k @ s_k > 1e-12 * np.sqrt((s_k @ s_k) * (y_k @ y_k)):
+            s_hist.append(s_k)
+            y_hist.append(y_k)
+            if len(s_hist) > memory:
+                s_hist.pop(0)
+                y_hist.pop(0)
+        converged = abs(f - f_new) <= 1e-13 * max(abs(f), 1.0)
+        x, f, g = x_new, f_new, g_new
+        if converged:
+            break
+    return x
+
+
 def lp_phases(
     lines: np.ndarray, amplitudes: np.ndarray, phases: np.ndarray, n_samples: int, *,
-    p_values: tuple[int, ...] = (4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096), max_iterations: int = 200,
+    p_values: tuple[int, ...] = (4, 8, 16, 32, 64, 128, 256, 512, 1024, 2048, 4096), max_iterations: int = 100,
 ) -> np.ndarray:
-    """Minimise the Lp norm of the waveform over the phases, for increasing p (quasi-Newton, L-BFGS).
+    """Minimise the Lp norm of the waveform over the phases, for increasing p (L-BFGS).
 
     Small p smooths the peak landscape; each solution starts the next, larger p. Returns the phases
     with the lowest crest factor met on the way.
@@ -228,9 +280,8 @@ def lp_phases(
     ph = np.asarray(phases, float)
     best, best_cf = ph, crest_factor(synthesise(lines, amplitudes, ph, n_samples))
     for p in p_values:
-        res = minimize(_lp_objective, ph, args=(lines, amplitudes, n_samples, p), jac=True,
-                       method="L-BFGS-B", options={"maxiter": max_iterations})
-        ph = np.mod(res.x, 2 * np.pi)
+        ph = np.mod(_lbfgs(lambda v: _lp_objective(v, lines, amplitudes, n_samples, p), ph,
+                           max_iterations=max_iterations), 2 * np.pi)
         cf = crest_factor(synthesise(lines, amplitudes, ph, n_samples))
         if cf < best_cf:
             best, best_cf = ph, cf

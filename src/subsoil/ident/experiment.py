@@ -1,0 +1,381 @@
+"""The identification experiment: on the digital twin, or read from a measurement file.
+
+Twin. The multisine set-point ``v[n] = v_nominal + r[n]`` reaches the machine through a zero-order
+hold at ``fs``, as a DAC does. The full linear machine (hitch in series with the tractor, inputs held
+at zero except ``v``) is discretised exactly for that hold (``control.c2d(..., "zoh")``), so its
+samples are those of the continuous system driven by the staircase. The measurements carry noise on
+both sides (errors in variables): white sensor noise on the tool height and white noise on the
+recorded set-point (ADC), neither of which drives the plant. ``y`` is the absolute tool height, the
+operating height plus the response.
+
+Before the run, the *nonlinear* hitch (``Hitch.step`` with its flow limit and end stops) is stepped
+at a multiple of ``fs`` with the same held input to check the amplitude keeps it linear.
+
+Files. CSV with header ``t,u,y`` (s, V, m) or MATLAB ``.mat`` with variables ``t``, ``u``, ``y``.
+:func:`prepare` checks them: columns present, finite, uniform time, whole periods, periodic.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+
+import control
+import numpy as np
+import tomllib
+
+from ..config import build, param
+from ..errors import ConfigError, DataError, SpecError
+from ..lti import siso_tf
+from ..plant.tractor import combined_state_space
+from .multisine import KINDS, PHASES, Multisine, design_multisine
+
+__all__ = [
+    "ExcitationParams", "ExperimentParams", "FitParams", "IdentSettings", "load_settings",
+    "Experiment", "LimitCheck", "twin_plant", "design_excitation", "check_limits", "run_twin",
+    "read_measurement", "write_measurement", "prepare",
+]
+
+DEFAULT_SETTINGS = "default"
+
+
+@dataclass(frozen=True)
+class ExcitationParams:
+    """Section ``[excitation]``: the multisine."""
+
+    sample_rate: float = param("Hz", gt=0)
+    samples_per_period: int = param("1", ge=16)
+    f_min: float = param("Hz", gt=0)
+    f_max: float = param("Hz", gt=0)
+    kind: str = param("", choices=KINDS)
+    group_size: int = param("1", ge=2)
+    phases: str = param("", choices=PHASES)
+    amplitude: float = param("V", gt=0, doc="peak deviation from the operating point")
+
+    def __post_init__(self) -> None:
+        if not self.f_min < self.f_max < self.sample_rate / 2:
+            raise ConfigError(f"excitation: need f_min < f_max < fs/2, got {self.f_min:g}, {self.f_max:g}, "
+                              f"{self.sample_rate / 2:g} Hz")
+
+
+@dataclass(frozen=True)
+class ExperimentParams:
+    """Section ``[experiment]``: the twin run."""
+
+    periods: int = param("1", ge=2)
+    transient_periods: int = param("1", ge=0)
+    plant: str = param("", choices=("combined", "hitch"))
+    output_noise_std: float = param("m", ge=0)
+    input_noise_std: float = param("V", ge=0)
+    operating_tool_height: float = param("m")
+    limit_check_oversample: int = param("1", ge=1)
+
+
+@dataclass(frozen=True)
+class FitParams:
+    """Section ``[fit]``: model orders and estimator."""
+
+    nb: int = param("1", ge=0)
+    na: int = param("1", ge=1)
+    cost: str = param("", choices=("ml", "nls"))
+    max_iterations: int = param("1", ge=1)
+    sk_iterations: int = param("1", ge=1)
+    detection_snr: float = param("dB", gt=0)
+    periodicity_tolerance: float = param("1", gt=0)
+
+
+@dataclass(frozen=True)
+class IdentSettings:
+    excitation: ExcitationParams
+    experiment: ExperimentParams
+    fit: FitParams
+
+
+def load_settings(name_or_path: str | Path = DEFAULT_SETTINGS) -> IdentSettings:
+    """Identification preset by shipped name (``presets/identification/<name>.toml``) or TOML path."""
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text:
+        path = Path(text)
+        if not path.is_file():
+            raise ConfigError(f"{path}: no such identification preset file")
+        where, data = str(path), path.read_bytes()
+    else:
+        res = resources.files("subsoil") / "presets" / "identification" / f"{text}.toml"
+        if not res.is_file():
+            raise ConfigError(f"unknown identification preset '{text}'")
+        where, data = f"identification preset '{text}'", res.read_bytes()
+    try:
+        table = tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    unknown = sorted(set(table) - {"excitation", "experiment", "fit"})
+    if unknown:
+        raise ConfigError(f"{where}: unknown section '[{unknown[0]}]'")
+    sections = {}
+    for name, cls in (("excitation", ExcitationParams), ("experiment", ExperimentParams), ("fit", FitParams)):
+        if name not in table:
+            raise ConfigError(f"{where}: missing section '[{name}]'")
+        sections[name] = build(cls, table[name], where=where, section=name)
+    return IdentSettings(**sections)
+
+
+@dataclass(frozen=True, eq=False)
+class Experiment:
+    """Measured (or simulated) periodic data: ``t`` s, ``u`` V, ``y`` m, all samples incl. transients.
+
+    ``lines`` are the excited DFT lines when known (twin), else None (found from the data).
+    ``u_true``/``y_true`` are the noise-free signals of a twin run (None for a measurement).
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    y: np.ndarray
+    fs: float
+    n_samples: int
+    discard: int
+    lines: np.ndarray | None = None
+    u_true: np.ndarray | None = None
+    y_true: np.ndarray | None = None
+    multisine: Multisine | None = None
+    limits: "LimitCheck | None" = None
+    source: str = ""
+
+    @property
+    def periods(self) -> int:
+        return self.u.size // self.n_samples - self.discard
+
+
+@dataclass(frozen=True)
+class LimitCheck:
+    """The nonlinear hitch under the experiment's input: peak tool speed against the flow limit."""
+
+    peak_tool_speed: float
+    max_tool_speed: float
+    position_range_v: tuple[float, float]
+    within_limits: bool
+
+    def record(self) -> dict:
+        return {"peak_tool_speed_m_s": self.peak_tool_speed, "max_tool_speed_m_s": self.max_tool_speed,
+                "position_range_v": list(self.position_range_v), "within_limits": self.within_limits}
+
+
+def twin_plant(machine, plant: str = "combined") -> control.TransferFunction:
+    """Linear ``v -> y_tool`` of the twin (m/V): the combined machine, or the hitch's GT(s) alone."""
+    hitch = machine.hitch_model()
+    if plant == "hitch":
+        return siso_tf(hitch.tool_height_tf())
+    full = combined_state_space(hitch, machine.tractor_model())
+    return full[full.output_labels.index("y_tool"), full.input_labels.index("v")]
+
+
+@lru_cache(maxsize=8)
+def design_excitation(exc: ExcitationParams, seed: int = 0) -> Multisine:
+    """The multisine of an ``[excitation]`` section (cached: phase optimisation takes about a second)."""
+    return design_multisine(exc.sample_rate, exc.samples_per_period, exc.f_min, exc.f_max, kind=exc.kind,
+                            phases=exc.phases, group_size=exc.group_size, seed=seed)
+
+
+def check_limits(machine, v: np.ndarray, fs: float, oversample: int, *, chunk: int = 64) -> LimitCheck:
+    """Step the nonlinear hitch with ``v`` held for ``1/fs`` s, at ``oversample`` sub-steps per sample.
+
+    Stepping 10^5 sub-steps one by one is slow in Python, so the record is cut into chunks of
+    ``chunk`` samples that run side by side as one batch of :meth:`Hitch.step`. Each chunk starts
+    from the *linear* hitch's state at its first sample (exact ZOH discretisation). While no limit
+    acts the nonlinear hitch is exactly that linear system, so every chunk reproduces the true
+    trajectory; the first limit that acts shows up in its chunk (as a speed at the flow limit, a
+    position at an end stop, or a departure from the linear trajectory at the chunk's end).
+    """
+    hitch = machine.hitch_model()
+    p = hitch.params
+    v = np.asarray(v, float)
+    # position_tf's realisation is not (x, xdot): simulate the explicit one, x' = xdot,
+    # xdot' = -K0K x - tau xdot + K0K v, from rest at v_nominal
+    a = np.array([[0.0, 1.0], [-p.k0k, -p.tau]])
+    b = np.array([[0.0], [p.k0k]])
+    lin = control.c2d(control.ss(a, b, np.eye(2), np.zeros((2, 1))), 1.0 / fs, method="zoh")
+    x_lin = np.asarray(control.forced_response(lin, U=v, X0=[p.v_nominal, 0.0]).states)  # (2, n)
+    n_chunks = int(np.ceil(v.size / chunk))
+    pad = n_chunks * chunk - v.size
+    vv = np.concatenate([v, np.full(pad, v[-1])]).reshape(n_chunks, chunk)
+    state = x_lin[:, ::chunk].T.copy()  # (n_chunks, 2) start of each chunk
+    dt = 1.0 / (fs * oversample)
+    peak, lo, hi = 0.0, math.inf, -math.inf
+    for j in range(chunk):
+        for _ in range(oversample):
+            state, _acc = hitch.step(state, vv[:, j], dt)
+            peak = max(peak, float(np.max(np.abs(state[:, 1]))) * p.height_per_volt)
+            lo, hi = min(lo, float(state[:, 0].min())), max(hi, float(state[:, 0].max()))
+    ends = np.arange(1, n_chunks) * chunk  # where each chunk but the last should have arrived
+    drift = float(np.max(np.abs(state[:-1, 0] - x_lin[0, ends]))) if n_chunks > 1 else 0.0
+    # the limiter clips at exactly the flow limit: reaching it (to round-off) means it acted
+    within = (peak < p.max_tool_speed * (1 - 1e-9) and lo > p.v_min and hi < p.v_max
+              and drift <= 1e-6 * max(1.0, abs(p.v_nominal)))
+    return LimitCheck(peak_tool_speed=float(peak), max_tool_speed=p.max_tool_speed,
+                      position_range_v=(float(lo), float(hi)), within_limits=bool(within))
+
+
+@lru_cache(maxsize=8)
+def _clean_run(machine, settings: IdentSettings, periods: int, seed: int):
+    exc, ex = settings.excitation, settings.experiment
+    ms = design_excitation(exc, seed)
+    v_nom, v_min, v_max = machine.hitch.v_nominal, machine.hitch.v_min, machine.hitch.v_max
+    if not (v_min <= v_nom - exc.amplitude and v_nom + exc.amplitude <= v_max):
+        raise SpecError(f"excitation amplitude {exc.amplitude:g} V around {v_nom:g} V leaves the valve range "
+                        f"{v_min:g}-{v_max:g} V")
+    total = periods + ex.transient_periods
+    v = ms.signal(exc.amplitude, v_nom, total)
+    fs = exc.sample_rate
+    # the nonlinear check needs the steady state only: transient plus one period is enough
+    limits = check_limits(machine, v[: (ex.transient_periods + 1) * ms.n_samples], fs, ex.limit_check_oversample)
+    sysd = control.c2d(control.ss(twin_plant(machine, ex.plant)), 1.0 / fs, method="zoh")
+    # deviations from the operating point: the linear model is written about it, at rest at n = 0
+    resp = control.forced_response(sysd, U=v - v_nom)
+    y = ex.operating_tool_height + np.asarray(resp.outputs).ravel()
+    t = np.arange(v.size) / fs
+    return t, v, y, ms, limits
+
+
+def run_twin(machine, settings: IdentSettings, *, periods: int | None = None, seed: int = 0,
+             noise_seed: int | None = None) -> Experiment:
+    """The multisine experiment on the twin: ``transient_periods + periods`` periods, noisy measurements.
+
+    ``seed`` fixes the multisine (left-out lines, random phases) and, unless ``noise_seed`` is given,
+    the measurement noise. The noise-free run is cached, so repeated noise realisations are cheap.
+    """
+    ex = settings.experiment
+    periods = ex.periods if periods is None else int(periods)
+    if periods < 2:
+        raise DataError(f"need at least 2 periods, got {periods}")
+    t, v, y, ms, limits = _clean_run(machine, settings, periods, seed)
+    if not limits.within_limits:
+        raise SpecError(
+            f"excitation amplitude {settings.excitation.amplitude:g} V drives the tool at "
+            f"{limits.peak_tool_speed:.3f} m/s, at the flow limit {limits.max_tool_speed:g} m/s; lower it"
+        )
+    rng = np.random.default_rng(seed if noise_seed is None else noise_seed)
+    u_meas = v + ex.input_noise_std * rng.standard_normal(v.size)
+    y_meas = y + ex.output_noise_std * rng.standard_normal(y.size)
+    return Experiment(t=t, u=u_meas, y=y_meas, fs=settings.excitation.sample_rate, n_samples=ms.n_samples,
+                      discard=ex.transient_periods, lines=ms.lines, u_true=v, y_true=y, multisine=ms,
+                      limits=limits, source=f"twin ({ex.plant})")
+
+
+# --- measurement files ------------------------------------------------------------------------
+
+_COLUMNS = ("t", "u", "y")
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        try:
+            header = [h.strip() for h in next(reader)]
+        except StopIteration:
+            raise DataError(f"{path}: empty file, expected a header 't,u,y'") from None
+        missing = [c for c in _COLUMNS if c not in header]
+        if missing:
+            raise DataError(f"{path}: missing column '{missing[0]}' (header must name t,u,y)")
+        idx = [header.index(c) for c in _COLUMNS]
+        rows = []
+        for lineno, row in enumerate(reader, start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            try:
+                rows.append([float(row[i]) for i in idx])
+            except (ValueError, IndexError):
+                raise DataError(f"{path}: line {lineno} is not three numbers t,u,y") from None
+    data = np.array(rows, float).reshape(-1, 3)
+    return {c: data[:, i] for i, c in enumerate(_COLUMNS)}
+
+
+def _read_mat(path: Path) -> dict[str, np.ndarray]:
+    from scipy.io import loadmat  # noqa: PLC0415 (only .mat users pay the import)
+
+    try:
+        mat = loadmat(str(path))
+    except (ValueError, NotImplementedError, TypeError) as exc:
+        raise DataError(f"{path}: not a readable MATLAB file ({exc})") from None
+    missing = [c for c in _COLUMNS if c not in mat]
+    if missing:
+        raise DataError(f"{path}: missing variable '{missing[0]}' (need t, u, y)")
+    out = {}
+    for c in _COLUMNS:
+        try:
+            out[c] = np.asarray(mat[c], float).ravel()
+        except (TypeError, ValueError):
+            raise DataError(f"{path}: variable '{c}' is not numeric") from None
+    return out
+
+
+def read_measurement(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, u, y)`` from a CSV (header ``t,u,y``) or ``.mat`` file; checked by :func:`prepare` later."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such data file")
+    data = _read_mat(path) if path.suffix.lower() == ".mat" else _read_csv(path)
+    return data["t"], data["u"], data["y"]
+
+
+def write_measurement(path: str | Path, t: np.ndarray, u: np.ndarray, y: np.ndarray) -> None:
+    """Write ``t,u,y`` as CSV, or as a ``.mat`` file when the name ends in .mat."""
+    path = Path(path)
+    if path.suffix.lower() == ".mat":
+        from scipy.io import savemat  # noqa: PLC0415
+
+        savemat(str(path), {"t": np.asarray(t, float), "u": np.asarray(u, float), "y": np.asarray(y, float)})
+        return
+    arr = np.column_stack([t, u, y])
+    np.savetxt(path, arr, delimiter=",", header="t,u,y", comments="", fmt="%.10g")
+
+
+def prepare(t, u, y, period: int, *, discard: int = 1, fs: float | None = None,
+            periodicity_tolerance: float = 0.3) -> Experiment:
+    """Check measured ``t, u, y`` and cut them to whole periods after ``discard`` transient periods.
+
+    Raises :class:`DataError` naming the problem: unequal lengths, non-finite values, non-uniform
+    time, a sample rate that disagrees with ``fs``, fewer than 2 periods, or an input that does not
+    repeat with ``period`` (period-to-period rms change above ``periodicity_tolerance`` of its rms).
+    Trailing samples of an incomplete period are dropped.
+    """
+    t, u, y = (np.asarray(a, float).ravel() for a in (t, u, y))
+    if not (t.size == u.size == y.size):
+        raise DataError(f"t, u, y must have the same length, got {t.size}, {u.size}, {y.size}")
+    for name, a in (("t", t), ("u", u), ("y", y)):
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise DataError(f"column '{name}' has a non-finite value (NaN or inf) at sample {bad[0]}")
+    if period < 2:
+        raise DataError(f"--period must be at least 2 samples, got {period}")
+    if discard < 0:
+        raise DataError(f"--discard must be >= 0 periods, got {discard}")
+    if t.size < 2:
+        raise DataError(f"need at least 2 periods of {period} samples, got {t.size} samples")
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    if step <= 0 or np.max(np.abs(dt - step)) > 1e-3 * step:
+        worst = float(np.max(np.abs(dt - step)) / abs(step) * 100) if step else math.inf
+        raise DataError(f"time column 't' is not uniformly sampled (steps vary by {worst:.3g} % of {step:.6g} s)")
+    rate = 1.0 / step
+    if fs is not None and abs(rate - fs) > 1e-3 * fs:
+        raise DataError(f"time column says {rate:.6g} Hz, but --fs is {fs:g} Hz")
+    fs = rate if fs is None else float(fs)
+    whole = t.size // period
+    if whole - discard < 2:
+        raise DataError(f"need at least 2 periods of {period} samples after discarding {discard}, "
+                        f"got {t.size / period - discard:.3g}")
+    n = whole * period
+    frames = u[discard * period: n].reshape(-1, period)
+    frames = frames - frames.mean(axis=1, keepdims=True)
+    mean = frames.mean(axis=0)
+    rms = float(np.sqrt(np.mean(mean**2)))
+    spread = float(np.sqrt(np.mean((frames - mean) ** 2)))
+    if rms == 0 or np.sqrt(np.mean(frames**2)) == 0:
+        raise DataError("input 'u' is constant: it does not excite the system")
+    if spread > periodicity_tolerance * rms:
+        raise DataError(f"data are not periodic with --period {period}: periods of 'u' differ by "
+                        f"{spread / rms * 100:.0f} % of its rms")
+    return Experiment(t=t[:n], u=u[:n], y=y[:n], fs=fs, n_samples=int(period), discard=int(discard))

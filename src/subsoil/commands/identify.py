@@ -1,0 +1,136 @@
+"""``subsoil identify``: multisine identification of the hitch, from a measurement or on the twin.
+
+    subsoil identify DATA.csv|DATA.mat --period N [--discard P] [--fs HZ] [--order NB,NA]
+                     [--cost nls|ml] [--out model.json] [--plot bode.png] [--json]
+    subsoil identify --simulate [--preset P] [--periods P] [--seed S] [--save-data FILE.csv] ...
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import DataError
+from ..lti import factored, save_model
+from ._common import add_json, add_preset, emit, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("identify", help="identify the hitch from a multisine experiment (file or twin)")
+    p.add_argument("data", nargs="?", metavar="DATA.csv|DATA.mat", help="measurement with t,u,y (s, V, m)")
+    p.add_argument("--simulate", action="store_true", help="run the multisine experiment on the twin instead")
+    add_preset(p)
+    p.add_argument("--ident-preset", default="default", metavar="NAME|FILE",
+                   help="identification preset: excitation, twin noise, fit defaults (default 'default')")
+    p.add_argument("--periods", type=int, metavar="P", help="twin: measured periods (default from the preset)")
+    p.add_argument("--seed", type=int, default=0, help="twin: seed of the multisine and the noise (default 0)")
+    p.add_argument("--save-data", metavar="FILE", help="twin: write the measured t,u,y as CSV (or .mat)")
+    p.add_argument("--period", type=int, metavar="N", help="samples per excitation period (data file)")
+    p.add_argument("--discard", type=int, default=1, metavar="P", help="transient periods to drop (default 1)")
+    p.add_argument("--fs", type=float, metavar="HZ", help="sample rate; checked against the time column")
+    p.add_argument("--order", metavar="NB,NA", help="numerator and denominator orders (default 0,2)")
+    p.add_argument("--cost", choices=("ml", "nls"), help="ml: errors-in-variables ML (default); nls: paper")
+    p.add_argument("--integrator", action="store_true", help="model has a pure integrator 1/s")
+    p.add_argument("--delay", action="store_true", help="fit a dead time as well")
+    p.add_argument("--hold", choices=("zoh", "none"), default="zoh",
+                   help="input reached the plant through a zero-order hold (default) or is continuous")
+    p.add_argument("--out", metavar="model.json", help="write the model JSON that design and trial read")
+    p.add_argument("--plot", metavar="bode.png", help="write the Bode figure of FRF and fit")
+    add_json(p)
+    p.set_defaults(func=run)
+
+
+def _order(text: str | None, default: tuple[int, int]) -> tuple[int, int]:
+    if text is None:
+        return default
+    parts = text.split(",")
+    try:
+        nb, na = (int(v) for v in parts)
+    except ValueError:
+        raise DataError(f"--order must be NB,NA (two whole numbers), got {text!r}") from None
+    return nb, na
+
+
+def run(args) -> int:
+    from ..ident import identify_experiment, load_settings, read_measurement, write_measurement  # noqa: PLC0415
+    from ..ident.experiment import prepare, run_twin  # noqa: PLC0415
+
+    settings = load_settings(args.ident_preset)
+    order = _order(args.order, (settings.fit.nb, settings.fit.na))
+    cost = args.cost or settings.fit.cost
+    if args.simulate == bool(args.data):
+        raise DataError("give either a DATA file or --simulate")
+    if args.simulate:
+        from ..machine import load_machine  # noqa: PLC0415
+
+        machine = load_machine(args.preset)
+        progress(args, "identify: designing the multisine and running the twin experiment")
+        exp = run_twin(machine, settings, periods=args.periods, seed=args.seed)
+        if args.save_data:
+            write_measurement(args.save_data, exp.t, exp.u, exp.y)
+    else:
+        if args.period is None:
+            raise DataError("--period N (samples per excitation period) is required with a data file")
+        t, u, y = read_measurement(args.data)
+        exp = prepare(t, u, y, args.period, discard=args.discard, fs=args.fs,
+                      periodicity_tolerance=settings.fit.periodicity_tolerance)
+        exp = type(exp)(**{**exp.__dict__, "source": str(args.data)})
+    res = identify_experiment(exp, order=order, cost=cost, integrator=args.integrator, delay=args.delay,
+                              hold=args.hold, settings=settings)
+    if args.out:
+        save_model(args.out, res.model_json)
+    if args.plot:
+        from ..ident.plot import plot_identification  # noqa: PLC0415
+
+        plot_identification(res, args.plot)
+    summary = res.summary()
+    if args.save_data:
+        summary["data_file"] = str(args.save_data)
+    emit(args, summary, _table(res, args))
+    return 0
+
+
+def _pm(value: float, std: float, unit: str = "") -> str:
+    return f"{value:.5g} +- {std:.2g}{(' ' + unit) if unit else ''}"
+
+
+def _table(res, args) -> str:
+    fit, frf, exp = res.fit, res.frf, res.experiment
+    lines = [
+        f"data: {exp.source or 'measurement'}; {frf.periods} periods x {frf.n_samples} samples at {frf.fs:g} Hz "
+        f"(discarded {exp.discard}), {frf.lines.size} excited lines {frf.f_hz.min():.3f}-{frf.f_hz.max():.3f} Hz",
+        f"model (m/V): {factored(fit.model)}" + (f" * exp(-{fit.delay_s:.4g} s)" if fit.delay_s else ""),
+        f"fit: cost {fit.cost_kind}, hold {fit.hold}, {fit.iterations} Levenberg-Marquardt iterations "
+        f"after {fit.start_iterations} Sanathanan-Koerner",
+    ]
+    verdict = "consistent with noise" if fit.cost_consistent else (
+        "ABOVE: model error or nonlinear distortion" if fit.cost > fit.cost_band[1] else "below: noise overestimated")
+    lines.append(f"cost {fit.cost:.4g}, expected {fit.expected_cost:.4g} (95 % band {fit.cost_band[0]:.4g}-"
+                 f"{fit.cost_band[1]:.4g}, {fit.dof} dof): {verdict}")
+    lines.append(f"{'parameter':<10} {'value':>13} {'std':>11} {'rel std':>8}")
+    for name, v, s in zip(fit.param_names, fit.params, fit.param_std):
+        rel = f"{abs(s / v) * 100:.2f} %" if v else "-"
+        lines.append(f"{name:<10} {v:>13.6g} {s:>11.3g} {rel:>8}")
+    for p, s in zip(fit.poles, fit.pole_std):
+        im = f" {p.imag:+.4f}j (+- {s.imag:.2g})" if abs(p.imag) > 0 else ""
+        lines.append(f"pole       {p.real:.4f} +- {s.real:.2g} 1/s{im}")
+    for z in fit.zeros:
+        lines.append(f"zero       {z.real:.4f}{f' {z.imag:+.4f}j' if z.imag else ''} 1/s")
+    if fit.dc_gain is not None:
+        lines.append(f"DC gain    {_pm(fit.dc_gain, fit.dc_gain_std, 'm/V')}")
+    w = fit.whiteness
+    lines.append(f"residuals: max |autocorrelation| {w['max_abs_r']:.3f} over {w['lags']} lags "
+                 f"(95 % bound {w['bound_95']:.3f}): {'white' if w['white'] else 'NOT white'}")
+    if frf.distortion is not None:
+        for name, d in frf.distortion.summary().items():
+            if d:
+                ex = f"{d['excess_db']:+.1f} dB" if d["excess_db"] is not None else "-"
+                lines.append(f"{name} detection lines ({d['lines']}): level {d['level_rms']:.3g} m, "
+                             f"noise {d['noise_rms']:.3g} m, excess {ex}")
+    if exp.limits is not None:
+        lm = exp.limits
+        lines.append(f"nonlinear hitch: peak tool speed {lm.peak_tool_speed:.3f} m/s (flow limit "
+                     f"{lm.max_tool_speed:g} m/s), position {lm.position_range_v[0]:.2f}-{lm.position_range_v[1]:.2f} V")
+    for flag, label in ((args.out, "model"), (args.plot, "figure"), (args.save_data, "data")):
+        if flag:
+            lines.append(f"{label}: {Path(flag)}")
+    return "\n".join(lines)

@@ -1,1 +1,8 @@
-"""Controller design by root locus: specs, P, lead, PID, PID with filtered D, discretisation."""
+"""Controller design by root locus: specs, P, lead, PID, PID with filtered D, discretisation.
+
+The entry point is :func:`design_controller` (plant + specs -> controller JSON).
+"""
+
+from .controller_json import design_controller, no_controller
+
+__all__ = ["design_controller", "no_controller"]

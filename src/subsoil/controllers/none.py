@@ -1,0 +1,47 @@
+"""``NoController`` (type "none"): the uncontrolled machine, the hitch held at its nominal set point."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["NoController"]
+
+
+class NoController:
+    """Holds ``v_nominal`` (V) whatever the depth; manual mode outputs the manual command.
+
+    It keeps the :class:`~subsoil.controllers.base.Controller` interface so the uncontrolled runs
+    go through the same loop as the controlled ones.
+    """
+
+    def __init__(self, fs: float, *, v_min: float, v_max: float, v_nominal: float) -> None:
+        self.fs = float(fs)
+        self.v_min, self.v_max, self.v_nominal = float(v_min), float(v_max), float(v_nominal)
+        self.reset()
+
+    def reset(self) -> None:
+        self._manual = None
+        self.fault = np.asarray(False)
+
+    @property
+    def manual(self) -> bool:
+        return self._manual is not None
+
+    def set_manual(self, command) -> None:
+        cmd = np.asarray(command, float)
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError("manual command must be finite")
+        self._manual = np.clip(cmd, self.v_min, self.v_max)
+
+    def set_auto(self) -> None:
+        self._manual = None
+
+    def step(self, measurement, setpoint, dt: float, *, saturated=None) -> np.ndarray:
+        if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+        shape = np.broadcast_shapes(np.shape(measurement), np.shape(setpoint))
+        self.fault = ~(np.isfinite(np.asarray(measurement, float)) & np.isfinite(np.asarray(setpoint, float)))
+        level = self.v_nominal if self._manual is None else self._manual
+        return np.array(np.broadcast_to(level, shape), float)

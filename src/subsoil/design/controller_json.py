@@ -1,0 +1,152 @@
+"""``design_controller``: from a plant model and specs to the controller JSON (architecture.md).
+
+The JSON holds ``C(s)`` (``continuous``) and ``C(z)`` (``discrete``) of the unity negative-feedback loop
+``u = C (r - y)`` around the given plant, in the plant model's output convention (height per volt
+for the reconstructed ``GT``): input "m" (error), output "V" (command offset from
+``operating_point.v_nominal``). The ideal PID's ``C(s)`` is improper (more zeros than poles); its
+``continuous`` entry is informative and ``lti.from_json`` rejects it, the run-time PID is built from
+``gains``. Everything the design predicts is in it: continuous step metrics (``predicted``), the
+discrete loop with the plant behind a zero-order hold (``predicted_discrete``), the same with one
+sample of computation delay (``predicted_delay``), and the margins of each loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+
+from .. import lti
+from ..errors import SpecError
+from .defaults import DesignDefaults, load_design_defaults
+from .designs import KINDS, Design, check_plant, design
+from .discretise import METHODS, discretise
+from .specs import Specs, overshoot_from_zeta
+from .verify import closed_loop, discrete_loop, margins, step_metrics
+
+__all__ = ["design_controller", "no_controller", "ALL_TYPES"]
+
+ALL_TYPES = KINDS + ("none",)
+_METRIC_KEYS = ("settling_time_s", "overshoot_pct", "steady_state_error", "rise_time_s", "stable")
+
+
+def _metrics(m: dict) -> dict:
+    return {k: m[k] for k in _METRIC_KEYS}
+
+
+def _limits(limits, v_nominal) -> tuple[dict, float]:
+    if limits is None or v_nominal is None:
+        from ..machine import load_machine  # noqa: PLC0415 (only when the caller gives no limits)
+
+        hp = load_machine().hitch
+        limits = limits if limits is not None else {"v_min": hp.v_min, "v_max": hp.v_max}
+        v_nominal = v_nominal if v_nominal is not None else hp.v_nominal
+    if isinstance(limits, (tuple, list)):
+        limits = {"v_min": limits[0], "v_max": limits[1]}
+    lo, hi = float(limits["v_min"]), float(limits["v_max"])
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and lo <= v_nominal <= hi):
+        raise SpecError(f"need v_min < v_max with v_nominal between, got {lo:g}, {hi:g}, {v_nominal:g}")
+    return {"v_min": lo, "v_max": hi}, float(v_nominal)
+
+
+def no_controller(fs: float = 30.0, *, limits=None, v_nominal: float | None = None) -> dict:
+    """Controller JSON of type "none": the hitch held at ``v_nominal``."""
+    lim, vn = _limits(limits, v_nominal)
+    zero = control.tf([0.0], [1.0])
+    return {
+        "type": "none",
+        "continuous": lti.to_json(zero, input="m", output="V"),
+        "discrete": lti.to_json(control.tf([0.0], [1.0], 1.0 / fs), input="m", output="V"),
+        "fs": float(fs),
+        "limits": lim,
+        "operating_point": {"v_nominal": vn},
+    }
+
+
+def design_controller(plant_tf, kind: str, *, settling_time_s: float = 0.78, overshoot_pct: float = 10.0,
+                      zeta: float | None = None, fs: float = 30.0, method: str = "tustin", limits=None,
+                      v_nominal: float | None = None, filter_time_s: float | None = None,
+                      derivative_on: str = "error", anti_windup: str = "clamp",
+                      defaults: DesignDefaults | None = None) -> dict:
+    """Design a ``kind`` controller ("p", "lead", "pid", "pidf" or "none") and return its JSON.
+
+    Parameters
+    ----------
+    plant_tf : control.TransferFunction
+        Continuous plant, command (V) to controlled output (m), positive static gain.
+    settling_time_s, overshoot_pct : float
+        2 % settling time (s) and percent overshoot of the closed-loop step (lead/PID/PIDF).
+    zeta : float, optional
+        Damping of the dominant poles; overrides ``overshoot_pct``. For "p" the damping at which the
+        gain is chosen (default the preset's 0.5); its settling time is not free.
+    fs : float
+        Controller sample rate (Hz). ``method``: "tustin", "zoh" or "matched".
+    limits : dict or (v_min, v_max), optional; v_nominal : float, optional
+        Command range and operating point (V); default the machine preset's hitch.
+    filter_time_s : float, optional
+        PIDF derivative filter time constant (s); default chosen from the sensor bandwidth.
+    derivative_on, anti_windup : str
+        Run-time options stored for the PID ("error"/"measurement", "clamp"/"back_calculation").
+
+    Raises
+    ------
+    SpecError
+        ``specs not reachable with <type>: <reason>``, or impossible specs.
+    """
+    dd = defaults or load_design_defaults()
+    if kind not in ALL_TYPES:
+        raise SpecError(f"controller type must be one of {', '.join(ALL_TYPES)}, got {kind!r}")
+    if method not in METHODS:
+        raise SpecError(f"discretisation method must be one of {', '.join(METHODS)}, got {method!r}")
+    if not (isinstance(fs, (int, float)) and math.isfinite(fs) and fs > 0):
+        raise SpecError(f"sample rate must be > 0 Hz, got {fs!r}")
+    if kind == "none":
+        return no_controller(fs, limits=limits, v_nominal=v_nominal)
+    lim, vn = _limits(limits, v_nominal)
+    g = check_plant(plant_tf)
+    if kind == "p":
+        z = zeta if zeta is not None else dd.specs.zeta_p
+        specs = Specs(None, overshoot_from_zeta(z) if z < 1 else overshoot_pct, z)
+        d = design(g, "p", specs, zeta_p=z, defaults=dd)
+    else:
+        specs = Specs(settling_time_s, overshoot_pct, zeta)
+        d = design(g, kind, specs, filter_time_s=filter_time_s, defaults=dd)
+    return to_controller_json(d, g, fs=fs, method=method, limits=lim, v_nominal=vn,
+                              derivative_on=derivative_on, anti_windup=anti_windup, dt_rtol=dd.runtime.dt_rtol)
+
+
+def to_controller_json(d: Design, g, *, fs: float, method: str, limits: dict, v_nominal: float,
+                       derivative_on: str = "error", anti_windup: str = "clamp", dt_rtol: float = 1e-3) -> dict:
+    """Controller JSON of a finished design, verified on the continuous, discrete and delayed loops."""
+    cz = discretise(d, fs, method)
+    open_c = d.controller * g
+    open_z, closed_z = discrete_loop(cz, g)
+    open_zd, closed_zd = discrete_loop(cz, g, delay=True)
+    closed_c = closed_loop(d.controller, g)
+    meta = {"convention": "u = C (r - y) on the plant output; v = v_nominal + u",
+            "plant": lti.factored(g)}
+    obj = {
+        "type": d.kind,
+        "continuous": lti.to_json(d.controller, input="m", output="V", meta=meta),
+        "discrete": lti.to_json(cz, input="m", output="V", meta={**meta, "method": method}),
+        "fs": float(fs),
+        "method": method,
+        "limits": dict(limits),
+        "operating_point": {"v_nominal": float(v_nominal)},
+        "specs": d.specs.as_dict(),
+        "design_point": [d.design_point.real, d.design_point.imag],
+        "structure": {"gain": float(d.gain), "zeros": [0.0 - z for z in d.zeros],
+                      "poles": [0.0 - p if p else 0.0 for p in d.poles]},
+        "closed_loop_poles": lti.poles_list(closed_c),
+        "predicted": _metrics(d.metrics),
+        "predicted_discrete": _metrics(step_metrics(closed_z)),
+        "predicted_delay": _metrics(step_metrics(closed_zd)),
+        "margins": {"continuous": margins(open_c), "discrete": margins(open_z), "delay": margins(open_zd)},
+        "plant": lti.to_json(g),
+        "runtime": {"derivative_on": derivative_on, "anti_windup": anti_windup, "dt_rtol": dt_rtol},
+        "notes": list(d.notes),
+    }
+    if d.gains is not None:
+        obj["gains"] = d.gains.as_dict()
+    return obj

@@ -1,0 +1,328 @@
+"""P, lead, PID and PID-with-filtered-D designs by root locus (Nise, Control Systems Engineering, ch. 9).
+
+Every compensator here is ``C(s) = k prod(s + z_i) / prod(s + p_j)``: all factors but one are chosen,
+the last real zero (or, for the lead, pole) comes from the angle condition at the design point
+``s_d`` and ``k`` from the magnitude condition, so ``s_d`` is a closed-loop pole by construction:
+
+- **P**: ``C = k``; ``k`` where the locus meets the damping line (two real poles: a vertical locus
+  through their midpoint, so the settling time is fixed by the plant).
+- **lead**: ``C = k (s + z)/(s + p)``; the zero first cancels the slowest plant pole (leaving a
+  second-order loop, whose step meets the specs exactly), otherwise zeros are tried on a grid; the
+  pole follows from the angle condition, and ``p > z`` makes it a lead.
+- **PID**: ``C = k (s + z_I)(s + z_D)/s``; the PI zero near the origin (Nise: a tenth of the design
+  point's real part first), the PD zero from the angle condition.
+- **PIDF**: ``C = k (s + z_I)(s + z_D)/(s (s + p_f))``, the derivative filter pole ``p_f = 1/tf``
+  fixed before the zeros; same steps. Unless the user fixes ``tf``, the corner ``p_f / 2 pi`` is the
+  *lowest* frequency at or above the depth sensor's bandwidth (1.3 Hz) at which the design meets the
+  specs: below the sensor bandwidth the filter would remove phase lead the loop needs from a signal
+  the sensor does measure; above it the measurement holds little but noise, so every octave the
+  corner moves up lets the D-action amplify more noise (the paper's reason for the filter). The
+  corners tried are geometric from the sensor bandwidth up to ``filter_corner_max_factor`` times it.
+
+The zeros that the PID adds to the closed loop raise its overshoot above that of the pole pair. Each
+candidate is therefore checked on the step response of the continuous loop; when the first choice
+misses the specs the free zero is swept, and then the design point is moved deeper into the spec
+region (damping and real part both up, at most ``design_point_rel``) until a candidate meets them.
+What was tried is kept in ``notes``. Nothing meeting the specs raises
+``SpecError("specs not reachable with <type>: <reason>")``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from ..controllers.pid import PIDGains
+from ..errors import ModelError, SpecError
+from .defaults import DesignDefaults, load_design_defaults
+from .rootlocus import damping_crossing, pole_for_angle, zero_for_angle
+from .specs import Specs
+from .verify import closed_loop, screen_step, step_metrics
+
+__all__ = ["Design", "design_p", "design_lead", "design_pid", "design_pidf", "design", "KINDS", "check_plant"]
+
+KINDS = ("p", "lead", "pid", "pidf")
+
+
+@dataclass(frozen=True)
+class Design:
+    """A continuous design: ``C(s)`` and how it was reached."""
+
+    kind: str
+    controller: control.TransferFunction
+    gain: float
+    zeros: tuple[float, ...]          # real zeros -z (rad/s), listed as positive z
+    poles: tuple[float, ...]          # real poles -p (rad/s), listed as positive p (0 = integrator)
+    design_point: complex             # the closed-loop pole placed (upper half plane)
+    specs: Specs
+    metrics: dict                     # continuous step metrics
+    gains: PIDGains | None = None     # for p / pid / pidf
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def check_plant(plant) -> control.TransferFunction:
+    """The plant as a SISO, strictly proper, stable continuous TransferFunction (else ModelError)."""
+    tf = control.tf(plant)
+    if tf.ninputs != 1 or tf.noutputs != 1:
+        raise ModelError("design needs a single-input single-output plant")
+    if tf.isdtime(strict=True):
+        raise ModelError("design needs a continuous-time plant model (dt = 0)")
+    num = np.atleast_1d(np.squeeze(tf.num[0][0]))
+    den = np.atleast_1d(np.squeeze(tf.den[0][0]))
+    if np.count_nonzero(num) == 0:
+        raise ModelError("plant has zero gain")
+    if len(np.trim_zeros(num, "f")) >= len(den):
+        raise ModelError("plant must be strictly proper (more poles than zeros)")
+    if np.any(np.real(control.poles(tf)) >= 0):
+        raise ModelError("plant must be stable (every pole in the left half plane)")
+    if np.real(control.dcgain(tf)) <= 0:
+        raise ModelError("plant must have a positive static gain (output rises with the command)")
+    return tf
+
+
+def _meets(metrics: dict, specs: Specs, dd: DesignDefaults) -> bool:
+    acc = dd.acceptance
+    return (metrics["stable"]
+            and metrics["settling_time_s"] <= specs.settling_time_s * (1.0 + acc.settling_time_rel)
+            and metrics["overshoot_pct"] <= specs.target_overshoot_pct + acc.overshoot_abs)
+
+
+def _describe(m: dict) -> str:
+    return f"Ts {m['settling_time_s']:.3f} s, overshoot {m['overshoot_pct']:.1f} %"
+
+
+def design_p(plant, zeta: float = 0.5, *, specs: Specs | None = None) -> Design:
+    """P controller: the gain where the root locus meets the damping line ``zeta``."""
+    g = check_plant(plant)
+    if not 0.0 < zeta < 1.0:
+        raise SpecError(f"specs not reachable with p: zeta must be between 0 and 1, got {zeta:g}")
+    try:
+        s_d, k = damping_crossing(g, zeta)
+    except SpecError as exc:
+        raise SpecError(f"specs not reachable with p: {exc}") from None
+    c = control.tf([k], [1.0])
+    metrics = step_metrics(closed_loop(c, g))
+    if not metrics["stable"]:
+        raise SpecError(f"specs not reachable with p: the loop is unstable at the gain for zeta {zeta:g}")
+    specs = specs or Specs(None, 100.0 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), zeta)
+    note = (f"locus meets zeta {zeta:g} at s = {s_d.real:.4g} + {s_d.imag:.4g}j, k = {k:.4g}; "
+            f"static error {metrics['steady_state_error'] * 100:.1f} %")
+    return Design("p", c, k, (), (), s_d, specs, metrics, PIDGains(kp=k), (note,))
+
+
+def _zero_grid(specs: Specs, dd: DesignDefaults) -> np.ndarray:
+    sr = dd.search
+    return specs.sigma * np.geomspace(sr.zero_min_rel, sr.zero_max_rel, sr.zero_count)
+
+
+def _scales(dd: DesignDefaults) -> np.ndarray:
+    steps = dd.search.point_steps
+    return np.linspace(1.0, 1.0 + dd.acceptance.design_point_rel * 0.95, steps + 1) if steps else np.array([1.0])
+
+
+def _polys(g) -> tuple[np.ndarray, np.ndarray]:
+    tf = control.tf(g)
+    return (np.atleast_1d(np.squeeze(tf.num[0][0])).astype(float),
+            np.atleast_1d(np.squeeze(tf.den[0][0])).astype(float))
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    k: float
+    zeros: tuple[float, ...]
+    poles: tuple[float, ...]
+    free: float
+
+    def polys(self) -> tuple[np.ndarray, np.ndarray]:
+        num = self.k * np.poly([-z for z in self.zeros]) if self.zeros else np.array([self.k])
+        den = np.poly([-p for p in self.poles]) if self.poles else np.array([1.0])
+        return np.atleast_1d(num), np.atleast_1d(den)
+
+
+def _place(ng, dg, s_d: complex, zeros, poles, unknown: str) -> tuple[float, float] | str:
+    """Angle condition for the one unknown real factor, then the magnitude condition.
+
+    Returns ``(location, k)`` of the unknown zero (``unknown='zero'``) or pole, or a reason string.
+    """
+    l0 = np.polyval(ng, s_d) / np.polyval(dg, s_d)
+    for z in zeros:
+        l0 *= s_d + z
+    for p in poles:
+        l0 /= s_d + p
+    phi = float(np.angle(np.exp(1j * (-math.pi - np.angle(l0)))))
+    if unknown == "zero":
+        x = zero_for_angle(phi, s_d)
+        if x is None or x <= 0:
+            return "the angle condition needs a zero in the right half plane"
+        l1 = l0 * (s_d + x)
+    else:
+        x = pole_for_angle(phi, s_d)
+        if x is None or x <= 0:
+            return "the angle condition leaves no stable pole"
+        l1 = l0 / (s_d + x)
+    return x, 1.0 / abs(l1)
+
+
+def _evaluate(ng, dg, cand: _Candidate, horizon: float):
+    nc, dc = cand.polys()
+    nl, dl = np.polymul(ng, nc), np.polymul(dg, dc)
+    return screen_step(nl, np.polyadd(dl, nl), horizon)
+
+
+def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float | None,
+            filters: list[float | None]) -> Design:
+    """Try the first-choice free factor, then the grid, for each filter pole and design point."""
+    ng, dg = _polys(g)
+    acc = dd.acceptance
+    ts_max = specs.settling_time_s * (1.0 + acc.settling_time_rel)
+    os_max = specs.target_overshoot_pct + acc.overshoot_abs
+    notes: list[str] = []
+    reasons: set[str] = set()
+    best_fail: tuple[float, tuple[float, float], str] | None = None
+    for scale in _scales(dd):
+        s_d = specs.design_point(scale)
+        where = f"design point {s_d.real:.4g} + {s_d.imag:.4g}j (x{scale:.3f} of the spec point)"
+        for pf in filters:
+            grid = list(_zero_grid(specs, dd))
+            if first is not None:
+                grid = [first] + grid
+            ranked: list[tuple[float, _Candidate]] = []
+            for i, x in enumerate(grid):
+                cand = make(ng, dg, s_d, x, pf)
+                if isinstance(cand, str):
+                    reasons.add(cand)
+                    continue
+                screened = _evaluate(ng, dg, cand, ts_max)
+                if screened is None:
+                    reasons.add("the closed loop is unstable or degenerate")
+                    continue
+                ts, os_ = screened
+                slack = min(1.0 - ts / ts_max, 1.0 - os_ / os_max)
+                if i == 0 and first is not None and scale == 1.0 and pf == filters[0]:
+                    word = "meets" if slack >= 0 else "misses"
+                    notes.append(f"first choice (free factor {x:.4g}) {word} the specs: Ts {ts:.3f} s, "
+                                 f"overshoot {os_:.1f} %")
+                    if slack >= 0:
+                        ranked = [(math.inf, cand)]
+                        break
+                if slack >= 0:
+                    ranked.append((slack, cand))
+                elif best_fail is None or slack > best_fail[0]:
+                    best_fail = (slack, (ts, os_), where)
+            for _slack_value, cand in sorted(ranked, key=lambda t: -t[0]):
+                d = _finish(kind, g, specs, s_d, cand)
+                if _meets(d.metrics, specs, dd):
+                    filt = f", D filter corner {pf / (2 * math.pi):.3g} Hz" if pf else ""
+                    notes.append(f"chose free factor {cand.free:.4g} at the {where}{filt}: {_describe(d.metrics)}")
+                    return _with_notes(d, notes)
+    if best_fail is not None:
+        (ts, os_), where = best_fail[1], best_fail[2]
+        reason = f"best candidate gives Ts {ts:.3f} s and overshoot {os_:.1f} % (limits {ts_max:.3g} s, {os_max:.3g} %)"
+    else:
+        reason = "; ".join(sorted(reasons)) or "no candidate"
+    raise SpecError(f"specs not reachable with {kind}: {reason}")
+
+
+def _finish(kind: str, g, specs: Specs, s_d: complex, cand: _Candidate) -> Design:
+    nc, dc = cand.polys()
+    c = control.tf(nc, dc)
+    m = step_metrics(closed_loop(c, g))
+    gains = None
+    if kind in ("pid", "pidf"):
+        k = cand.k
+        zi, zd = cand.zeros
+        if kind == "pid":
+            # C = k (s + zi)(s + zd) / s -> kd = k, kp = k (zi + zd), ki = k zi zd
+            gains = PIDGains(kp=k * (zi + zd), ki=k * zi * zd, kd=k, tf=0.0)
+        else:
+            # C = k (s + zi)(s + zd) / (s (s + pf)); with tf = 1/pf (matching PIDGains.continuous_tf):
+            # ki = k zi zd tf, kp = (k (zi + zd) - ki) tf, kd = (k - kp) tf
+            tf = 1.0 / cand.poles[1]
+            ki = k * zi * zd * tf
+            kp = (k * (zi + zd) - ki) * tf
+            gains = PIDGains(kp=kp, ki=ki, kd=(k - kp) * tf, tf=tf)
+    return Design(kind, c, cand.k, cand.zeros, cand.poles, s_d, specs, m, gains)
+
+
+def _with_notes(d: Design, notes: list[str]) -> Design:
+    return Design(d.kind, d.controller, d.gain, d.zeros, d.poles, d.design_point, d.specs, d.metrics,
+                  d.gains, tuple(notes))
+
+
+def _lead_make(ng, dg, s_d, z, _pf):
+    placed = _place(ng, dg, s_d, [z], [], "pole")
+    if isinstance(placed, str):
+        return placed
+    p, k = placed
+    if not p > z:
+        return "the angle condition needs a lag, not a lead (the plant already has enough phase)"
+    return _Candidate(k, (float(z),), (float(p),), float(z))
+
+
+def _pid_make(ng, dg, s_d, zi, pf):
+    poles = [0.0] if pf is None else [0.0, pf]
+    placed = _place(ng, dg, s_d, [zi], poles, "zero")
+    if isinstance(placed, str):
+        return placed
+    zd, k = placed
+    if pf is not None:
+        # positive PIDF gains need kp > 0 and kd > 0: kd = k tf^2 (pf - zi)(pf - zd) / pf ... both zeros below pf
+        if not (zi < pf and zd < pf):
+            return "the PD zero would lie above the derivative filter pole (negative D gain)"
+    return _Candidate(k, (float(zi), float(zd)), tuple(float(p) for p in poles), float(zi))
+
+
+def design_lead(plant, specs: Specs, *, defaults: DesignDefaults | None = None) -> Design:
+    """Lead compensator ``k (s + z)/(s + p)`` placing the dominant poles at the design point."""
+    g = check_plant(plant)
+    dd = defaults or load_design_defaults()
+    poles = np.atleast_1d(control.poles(g))
+    real = sorted(-p.real for p in poles if abs(p.imag) <= 1e-9 * abs(p))
+    first = real[0] if real else None  # cancel the slowest real plant pole
+    return _search("lead", g, specs, dd, _lead_make, first, [None])
+
+
+def design_pid(plant, specs: Specs, *, defaults: DesignDefaults | None = None) -> Design:
+    """PID ``k (s + z_I)(s + z_D)/s`` by Nise's root-locus method (module docstring)."""
+    g = check_plant(plant)
+    dd = defaults or load_design_defaults()
+    return _search("pid", g, specs, dd, _pid_make, 0.1 * specs.sigma, [None])
+
+
+def filter_poles(dd: DesignDefaults) -> list[float]:
+    """Derivative filter poles (rad/s) tried by default, from the sensor bandwidth upwards."""
+    f0 = dd.pidf.sensor_bandwidth
+    return list(2.0 * math.pi * f0 * np.geomspace(1.0, dd.pidf.filter_corner_max_factor, dd.pidf.filter_corner_steps))
+
+
+def design_pidf(plant, specs: Specs, *, filter_time_s: float | None = None,
+                defaults: DesignDefaults | None = None) -> Design:
+    """PID with first-order filtered D. ``filter_time_s`` fixes the filter; by default the lowest
+    corner at or above the sensor bandwidth that meets the specs is used (module docstring)."""
+    g = check_plant(plant)
+    dd = defaults or load_design_defaults()
+    if filter_time_s is None:
+        filters = filter_poles(dd)
+    else:
+        if not (math.isfinite(filter_time_s) and filter_time_s > 0):
+            raise SpecError(f"specs not reachable with pidf: filter time must be > 0 s, got {filter_time_s:g}")
+        filters = [1.0 / filter_time_s]
+    return _search("pidf", g, specs, dd, _pid_make, 0.1 * specs.sigma, filters)
+
+
+def design(plant, kind: str, specs: Specs, *, zeta_p: float | None = None, filter_time_s: float | None = None,
+           defaults: DesignDefaults | None = None) -> Design:
+    """Dispatch on ``kind`` (one of :data:`KINDS`)."""
+    dd = defaults or load_design_defaults()
+    if kind == "p":
+        return design_p(plant, zeta_p if zeta_p is not None else dd.specs.zeta_p)
+    if kind == "lead":
+        return design_lead(plant, specs, defaults=dd)
+    if kind == "pid":
+        return design_pid(plant, specs, defaults=dd)
+    if kind == "pidf":
+        return design_pidf(plant, specs, filter_time_s=filter_time_s, defaults=dd)
+    raise SpecError(f"controller type must be one of {', '.join(KINDS)}, got {kind!r}")

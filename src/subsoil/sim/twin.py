@@ -75,11 +75,15 @@ class Twin:
     seed : seeds the per-field streams (None: fresh entropy).
     settings : simulator settings (default: the shipped preset).
     setpoint_depth_m : depth the tine starts at (default from settings).
+    generators : one random generator per field, instead of ``seed``.
+    surface : a given surface (e.g. a measured profile) instead of random ones; it must cover the pass
+        from ``-1 - lead`` m to ``length_m + lead`` m like :func:`~subsoil.plant.terrain.realise_field`.
     """
 
     def __init__(self, machine: Machine, field: FieldParams, *, speed_m_s: float, length_m: float,
                  batch: int = 1, seed: int | None = None, settings: SimSettings | None = None,
-                 setpoint_depth_m: float | None = None, generators: list[np.random.Generator] | None = None):
+                 setpoint_depth_m: float | None = None, generators: list[np.random.Generator] | None = None,
+                 surface: FieldSurface | None = None):
         from ..errors import DataError
 
         if not np.isfinite(speed_m_s) or speed_m_s <= 0:
@@ -100,13 +104,21 @@ class Twin:
         tractor = machine.tractor_model()
         tp = machine.tractor
         # Field realisations, one per generator so the batch does not change them.
-        surfaces = [realise_field(field, self.length, batch=1, rng=g) for g in gens]
-        self.surface = _stack_surfaces(surfaces)
+        if surface is None:
+            surface = _stack_surfaces([realise_field(field, self.length, batch=1, rng=g) for g in gens])
+        elif surface.batch != self.batch:
+            raise ValueError(f"surface holds {surface.batch} fields, batch is {self.batch}")
+        self.surface = surface
         # Soil varies over metres: draw it on a coarse grid and interpolate linearly to the surface grid.
-        coarse = np.arange(self.surface.x[0], self.surface.x[-1] + self.settings.soil_spacing, self.settings.soil_spacing)
-        soils = [realise_soil(field.soil, coarse, batch=1, rng=g) for g in gens]
-        self._rho = np.stack([np.interp(self.surface.x, coarse, s[0][0]) for s in soils])
-        self._moisture = np.stack([np.interp(self.surface.x, coarse, s[1][0]) for s in soils])
+        # A field without soil (a road) has no draught and no soil force.
+        if field.soil is None:
+            self._rho = self._moisture = np.full_like(self.surface.soil, np.nan)
+        else:
+            coarse = np.arange(self.surface.x[0], self.surface.x[-1] + self.settings.soil_spacing,
+                               self.settings.soil_spacing)
+            soils = [realise_soil(field.soil, coarse, batch=1, rng=g) for g in gens]
+            self._rho = np.stack([np.interp(self.surface.x, coarse, s[0][0]) for s in soils])
+            self._moisture = np.stack([np.interp(self.surface.x, coarse, s[1][0]) for s in soils])
         self.rng = BatchRNG(gens, self.settings.noise_buffer)
         # Sensors and what they roll on / look at; the LVDT is calibrated once per machine, as in the
         # paper, with its own stream so the calibration does not depend on the batch.
@@ -189,6 +201,10 @@ class Twin:
             self._chunk = chunk
         return self._ex[:, :, j]
 
+    def field_inputs(self, k: int) -> dict[str, np.ndarray]:
+        """The field-imposed inputs at plant step ``k`` (for checks against other simulators)."""
+        return dict(zip(("w1", "dw1", "w2", "dw2", "soil", "bulk_density", "moisture"), self._exogenous(k).copy()))
+
     def _inputs(self, ex: np.ndarray, drive: np.ndarray) -> np.ndarray:
         """Rows of (w1, dw1, w2, dw2, f_s, v - v_nominal), (batch, 6)."""
         return np.column_stack([ex[0], ex[1], ex[2], ex[3], self._force, drive - self.machine.hitch.v_nominal])
@@ -208,8 +224,15 @@ class Twin:
         """Soil surface height under the tine now (m)."""
         return self._exogenous(self.k)[_SOIL].copy()
 
+    def _draught(self, ex: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        if self.field.soil is None:
+            return np.full(self.batch, np.nan)
+        return draught_n(self.field.soil, ex[_RHO], ex[_MOIST], depth)
+
     def _soil_force(self, ex: np.ndarray, depth: np.ndarray) -> np.ndarray:
-        return vertical_force_n(draught_n(self.field.soil, ex[_RHO], ex[_MOIST], depth), self.field.soil)
+        if self.field.soil is None:
+            return np.zeros(self.batch)
+        return vertical_force_n(self._draught(ex, depth), self.field.soil)
 
     def _sense(self, dt: float) -> None:
         x = self.x_tine
@@ -263,7 +286,7 @@ class Twin:
             ultrasonic_m=self._us.copy(),
             depth_wheel_m=depth_from_frame_height(self.calibration.height_m(self._lvdt), wp),
             depth_ultrasonic_m=depth_from_frame_height(self.ultrasonic.frame_height(self._us), wp, 0.0),
-            draught_n=draught_n(self.field.soil, ex[_RHO], ex[_MOIST], depth),
+            draught_n=self._draught(ex, depth),
             moisture_pct=ex[_MOIST].copy(),
             bulk_density=ex[_RHO].copy(),
             hitch_position_v=self.state[:, 0] + self.machine.hitch.v_nominal,

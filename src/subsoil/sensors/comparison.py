@@ -1,0 +1,160 @@
+"""The paper's sensor test (system.md 2.4 and 3): pendulum wheel against ultrasonic on one surface.
+
+The sensor frame rides on the tractor, which is carried rigidly by its tyres over the enveloped tyre
+tracks (quasi-static: the tractor's bounce and pitch modes at 2.6-2.9 Hz are far above what a 0.5 m/s pass
+excites through 0.3-0.45 m contact patches). A point of the frame a distance ``s`` along the pass from the
+rear axle is then at::
+
+    y(s) = h_nom + w_r + (w_f - w_r) s / L      (w_f, w_r: enveloped front/rear track heights, L wheelbase)
+
+the tine is ``tine_behind_rear_axle`` behind the rear axle, the wheel ``ahead_of_tine`` ahead of the tine,
+the ultrasonic ``ahead_of_wheel`` ahead of the wheel, so the frame pitch reaches each sensor.
+
+Both sensors are simulated with their own dynamics and noise; the wheel's volts go through an LVDT
+calibration fitted to a simulated calibration run, exactly as in the field. To compare the *same ground*
+the ultrasonic's frame-height record is re-indexed by the position it measured (its beam position
+``lag`` seconds before the report) and interpolated at the wheel's positions. Per line the result is the
+standard deviation and the mean of ``wheel - ultrasonic``; the wheel's sinkage correction is the mean over
+the clean lines (the paper's mean correction factor).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ModelError
+from ..machine import Machine
+from ..plant.field import FieldParams
+from ..plant.terrain import FieldSurface, realise_field
+from .ultrasonic import UltrasonicSensor
+from .wheel import WheelSensor
+
+__all__ = ["LineResult", "SurfaceResult", "compare_sensors", "has_stubble"]
+
+
+@dataclass(frozen=True)
+class LineResult:
+    """One measured line: standard deviation and mean of wheel minus ultrasonic frame height (m)."""
+
+    line: int
+    stubble: bool
+    sd_m: float
+    mean_m: float
+    wheel_airborne_fraction: float
+
+
+@dataclass(frozen=True)
+class SurfaceResult:
+    surface: str
+    lines: tuple[LineResult, ...]
+    sinkage_correction_m: float  # mean of wheel - ultrasonic over the clean lines
+    configured_sinkage_m: float  # the field's mean sinkage (simulation truth)
+
+    @property
+    def clean_sd_m(self) -> float:
+        """Largest standard deviation of the clean lines."""
+        return max(r.sd_m for r in self.lines if not r.stubble)
+
+
+def has_stubble(field: FieldParams) -> bool:
+    """Whether the field has stubble or residue on the sensor line."""
+    s = field.stubble
+    return s.plants_per_m2 > 0 or (s.residue_cover > 0 and s.residue_thickness > 0)
+
+
+def _stack(a: FieldSurface, b: FieldSurface) -> FieldSurface:
+    return FieldSurface(
+        x=a.x, **{k: np.vstack([getattr(a, k), getattr(b, k)]) for k in ("soil", "tyre", "clods", "stubble", "sinkage")}
+    )
+
+
+def compare_sensors(
+    machine: Machine,
+    field: FieldParams,
+    *,
+    name: str,
+    clean_lines: int,
+    stubble_line: bool,
+    speed_m_s: float,
+    length_m: float,
+    rate_hz: float,
+    rng: np.random.Generator,
+    settle_m: float = 2.0,
+) -> SurfaceResult:
+    """Drive ``clean_lines`` lines without stubble (and one with the field's stubble if asked) and
+    compare the two sensors; see the module docstring."""
+    for label, value in (("speed", speed_m_s), ("length", length_m), ("rate", rate_hz)):
+        if not (math.isfinite(value) and value > 0):
+            raise ModelError(f"sensor test: {label} must be > 0, got {value!r}")
+    if clean_lines < 1:
+        raise ModelError(f"sensor test: need at least one clean line, got {clean_lines}")
+    w, u, tr, ty = machine.wheel_sensor, machine.ultrasonic, machine.tractor, machine.tyres
+    # positions along the pass relative to the tine, m
+    s_wheel = w.ahead_of_tine
+    s_us = s_wheel + u.ahead_of_wheel
+    s_rear = tr.tine_behind_rear_axle
+    s_front = s_rear + tr.wheelbase
+    lead = s_front + ty.contact_length_front + 1.0
+    surface = realise_field(field.without("stubble"), length_m, batch=clean_lines, rng=rng, lead_m=lead)
+    if stubble_line:
+        surface = _stack(surface, realise_field(field, length_m, batch=1, rng=rng, lead_m=lead))
+    batch = surface.batch
+    wheel, sonar = WheelSensor(w, field), UltrasonicSensor(u, field)
+    wheel_track, beam = wheel.prepare(surface), sonar.prepare(surface)
+    front = surface.tyre_enveloped(ty.contact_length_front)
+    rear = surface.tyre_enveloped(ty.contact_length_rear)
+
+    dt = 1.0 / rate_hz
+    steps = int(length_m / (speed_m_s * dt))
+    x0 = 0.0
+    x_tine = x0 + speed_m_s * dt * np.arange(steps)
+    # the frame's motion is prescribed, so compute it for the whole pass at once: (batch, steps)
+    wf = surface.sample_common(front, x_tine + s_front)
+    wr = surface.sample_common(rear, x_tine + s_rear)
+
+    def frame_at(s: float) -> np.ndarray:
+        return (w.nominal_frame_height + wr + (wf - wr) * (s - s_rear) / tr.wheelbase).T.copy()
+
+    y_wheel_pivot, y_us_mount = frame_at(s_wheel), frame_at(s_us)
+    ones = np.ones(batch)
+    h_nom = w.nominal_frame_height
+    st_w = wheel.initial_state(batch, h_nom)
+    st_u = sonar.initial_state(batch, h_nom)
+    calibration = wheel.calibrate(rng)
+    h_wheel = np.empty((steps, batch))
+    h_us = np.empty((steps, batch))
+    airborne = np.zeros(batch)
+    for k in range(steps):
+        xt = x_tine[k] * ones
+        st_w, volts = wheel.step(st_w, xt + s_wheel, y_wheel_pivot[k], wheel_track, dt, rng)
+        st_u, dist = sonar.step(st_u, xt + s_us, y_us_mount[k], beam, dt, rng)
+        h_wheel[k] = calibration.height_m(volts)
+        h_us[k] = sonar.frame_height(dist)
+        airborne += ~wheel.in_contact(st_w)
+    # the ultrasonic report at t is of the ground under its beam at t - lag
+    x_measured_us = x_tine - speed_m_s * u.lag + s_us
+    x_wheel = x_tine + s_wheel
+    keep = (x_tine >= x0 + settle_m) & (x_wheel <= x_measured_us[-1]) & (x_wheel >= x_measured_us[0])
+    results = []
+    for b in range(batch):
+        us_at_wheel = np.interp(x_wheel[keep], x_measured_us, h_us[:, b])
+        diff = h_wheel[keep, b] - us_at_wheel
+        results.append(
+            LineResult(
+                line=b + 1,
+                stubble=bool(stubble_line and b == batch - 1),
+                sd_m=float(np.std(diff)),
+                mean_m=float(np.mean(diff)),
+                wheel_airborne_fraction=float(airborne[b] / steps),
+            )
+        )
+    clean = [r.mean_m for r in results if not r.stubble]
+    return SurfaceResult(
+        surface=name,
+        lines=tuple(results),
+        sinkage_correction_m=float(np.mean(clean)),
+        configured_sinkage_m=field.contact.sinkage,
+    )

@@ -1,0 +1,51 @@
+"""``subsoil sensors``: the paper's sensor comparison pattern, JSON contract and bad input."""
+
+import json
+
+import pytest
+
+from subsoil.cli import main
+
+
+def test_sensor_test_reproduces_the_papers_pattern(capsys):
+    assert main(["sensors", "--lines", "3", "--length", "15", "--seed", "1", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    by = {s["surface"]: s for s in obj["surfaces"]}
+    assert list(by) == ["asphalt", "soil-road", "field-a"]
+    asphalt, road, field = by["asphalt"], by["soil-road"], by["field-a"]
+    # system.md 2.4: near-perfect agreement on asphalt < soil road < stubble line (0.039 m in the paper)
+    assert asphalt["clean_sd_max_m"] < road["clean_sd_max_m"] < field["stubble_sd_m"]
+    assert asphalt["clean_sd_max_m"] < 0.003
+    assert 0.025 < field["stubble_sd_m"] < 0.06
+    # clean lines about 0.007 m or below (median of the field's clean lines; rough lines scatter above)
+    clean = sorted(line["sd_m"] for line in field["lines"] if not line["stubble"])
+    assert clean[len(clean) // 2] < 0.008
+    assert [line["stubble"] for line in field["lines"]] == [False, False, False, True]
+    assert asphalt["stubble_sd_m"] is None
+    assert field["sinkage_correction_m"] == pytest.approx(field["configured_sinkage_m"], abs=0.002)
+
+
+def test_human_table(capsys):
+    assert main(["sensors", "--surface", "asphalt", "--lines", "1", "--length", "5"]) == 0
+    captured = capsys.readouterr()
+    assert "sensor test: wheel minus ultrasonic frame height; 1 clean lines per surface, 5 m at 0.5 m/s" in captured.out
+    assert "asphalt         1  clean" in captured.out
+    assert "paper: stubble line 39.0 mm, clean lines 7.0 mm and smaller" in captured.out
+    assert "sensors: asphalt ..." in captured.err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--lines", "0"], "subsoil sensors: error: --lines must be >= 1, got 0"),
+        (["--speed", "-1"], "subsoil sensors: error: --speed must be > 0, got -1"),
+        (["--length", "nan"], "subsoil sensors: error: --length must be > 0, got nan"),
+        (["--surface", "mars"], "subsoil sensors: error: unknown field preset 'mars' (available: asphalt, field-a, field-b, soil-road)"),
+        (["--surface", "/nonexistent/f.toml"], "subsoil sensors: error: /nonexistent/f.toml: no such field preset file"),
+    ],
+)
+def test_bad_input(capsys, argv, message):
+    assert main(["sensors", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == message
+    assert len(err) == 1

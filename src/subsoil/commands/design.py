@@ -1,0 +1,123 @@
+"""``subsoil design``: root-locus design of a depth controller on a plant model -> controller JSON."""
+
+from __future__ import annotations
+
+import math
+
+from .. import lti
+from ..design.controller_json import ALL_TYPES, design_controller
+from ..design.defaults import load_design_defaults
+from ..errors import SpecError
+from ..machine import load_machine
+from ._common import add_json, add_preset, emit, progress
+
+__all__ = ["register", "run"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser("design", help="design a P, lead, PID or PIDF depth controller by root locus")
+    p.add_argument("--plant", metavar="MODEL.json", help="plant model JSON (default: GT of the machine preset)")
+    p.add_argument("--controller", required=True, choices=ALL_TYPES, help="controller type")
+    p.add_argument("--settling-time", type=float, metavar="S", help="2 %% settling time in s (default 0.78)")
+    p.add_argument("--overshoot", type=float, metavar="PCT", help="percent overshoot (default 10)")
+    p.add_argument("--zeta", type=float, metavar="Z", help="damping ratio (overrides --overshoot; P default 0.5)")
+    p.add_argument("--fs", type=float, metavar="HZ", help="controller sample rate in Hz (default 30)")
+    p.add_argument("--method", choices=("tustin", "zoh", "matched"), default="tustin",
+                   help="discretisation of the controller (default tustin)")
+    p.add_argument("--filter-time", type=float, metavar="S",
+                   help="PIDF derivative filter time constant in s (default: lowest corner >= sensor bandwidth that meets the specs)")
+    p.add_argument("--derivative-on", choices=("error", "measurement"), default="error",
+                   help="what the run-time PID differentiates (default error)")
+    p.add_argument("--anti-windup", choices=("clamp", "back_calculation"), default="clamp",
+                   help="run-time PID anti-windup (default clamp = conditional integration)")
+    p.add_argument("--design-preset", metavar="FILE", help="design defaults TOML (default: shipped)")
+    p.add_argument("--out", metavar="CTRL.json", help="write the controller JSON here")
+    p.add_argument("--plot", metavar="FILE.png", help="root locus and step responses figure")
+    add_preset(p)
+    add_json(p)
+    p.set_defaults(func=run)
+
+
+def _positive(value, name: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise SpecError(f"{name} must be a positive number, got {value:g}")
+
+
+def _fmt(x, unit: str = "", digits: int = 4) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float) and not math.isfinite(x):
+        return "inf"
+    return f"{x:.{digits}g}{unit}"
+
+
+def _text(obj: dict) -> str:
+    lines = [f"controller: {obj['type']}  (fs {obj['fs']:g} Hz, {obj.get('method', '-')})"]
+    if obj["type"] == "none":
+        lines.append(f"holds v_nominal = {obj['operating_point']['v_nominal']:g} V")
+        return "\n".join(lines)
+    cont = obj["continuous"]
+    if len(cont["num"]) > len(cont["den"]):  # ideal PID: improper, which lti.from_json refuses
+        nums = " ".join(f"{v:.4g}" for v in cont["num"])
+        lines.append(f"C(s) = ({nums}) / s  V/m  (ideal PID, improper)")
+    else:
+        lines.append(f"C(s) = {lti.factored(lti.from_json(cont))}  V/m")
+    lines.append(f"C(z) = {lti.factored(lti.from_json(obj['discrete']))}")
+    if "gains" in obj:
+        g = obj["gains"]
+        lines.append(f"gains: kp {_fmt(g['kp'])} V/m, ki {_fmt(g['ki'])} V/(m s), kd {_fmt(g['kd'])} V s/m, "
+                     f"tf {_fmt(g['tf'])} s")
+    sd = obj["design_point"]
+    lines.append(f"design point: {sd[0]:.4g} {'+' if sd[1] >= 0 else '-'} {abs(sd[1]):.4g}j  "
+                 f"(zeta {obj['specs']['zeta']:.3g})")
+    lines.append("")
+    lines.append(f"{'loop':<22} {'settling (s)':>12} {'overshoot (%)':>14} {'static error (%)':>17} "
+                 f"{'GM (dB)':>8} {'PM (deg)':>9}")
+    for name, key, mkey in (("continuous", "predicted", "continuous"), ("discrete (ZOH plant)", "predicted_discrete", "discrete"),
+                            ("discrete + 1 delay", "predicted_delay", "delay")):
+        m, mg = obj[key], obj["margins"][mkey]
+        lines.append(f"{name:<22} {_fmt(m['settling_time_s']):>12} {_fmt(m['overshoot_pct']):>14} "
+                     f"{_fmt(100 * m['steady_state_error'] if m['steady_state_error'] is not None else None):>17} "
+                     f"{_fmt(mg['gain_margin_db']):>8} {_fmt(mg['phase_margin_deg']):>9}")
+    for note in obj.get("notes", []):
+        lines.append(f"note: {note}")
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    dd = load_design_defaults(args.design_preset)
+    for value, name in ((args.settling_time, "--settling-time"), (args.fs, "--fs"),
+                        (args.filter_time, "--filter-time")):
+        _positive(value, name)
+    machine = load_machine(args.preset)
+    hp = machine.hitch
+    if args.plant:
+        plant, _raw = lti.load_model(args.plant)
+    else:
+        plant = machine.hitch_model().tool_height_tf()
+    progress(args, f"designing {args.controller} controller ...")
+    obj = design_controller(
+        plant, args.controller,
+        settling_time_s=args.settling_time if args.settling_time is not None else dd.specs.settling_time,
+        overshoot_pct=args.overshoot if args.overshoot is not None else dd.specs.overshoot,
+        zeta=args.zeta, fs=args.fs if args.fs is not None else dd.specs.fs, method=args.method,
+        limits={"v_min": hp.v_min, "v_max": hp.v_max}, v_nominal=hp.v_nominal,
+        filter_time_s=args.filter_time, derivative_on=args.derivative_on, anti_windup=args.anti_windup,
+        defaults=dd,
+    )
+    if args.out:
+        lti.save_model(args.out, _jsonable(obj))
+        progress(args, f"wrote {args.out}")
+    if args.plot and obj["type"] != "none":
+        from ..design.plot import plot_design  # noqa: PLC0415 (matplotlib only when asked)
+
+        plot_design(obj, args.plot)
+        progress(args, f"wrote {args.plot}")
+    emit(args, obj, _text(obj))
+    return 0
+
+
+def _jsonable(obj):
+    from ._common import to_jsonable  # noqa: PLC0415
+
+    return to_jsonable(obj)

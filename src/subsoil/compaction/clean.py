@@ -3,8 +3,11 @@
 Each step removes samples and is counted, so a map says how much of the log it used and why the rest
 was not. The order matters: gates first (they remove turns and lifted tine, which would otherwise
 widen the SD used by the trim), the trim on the bulk density itself, thinning last (it is not a
-quality judgement, just spacing: samples 0.1 m apart at 10 Hz are far closer than the wheel's 0.26 m
-resolution and only slow the kriging down).
+quality judgement, just spacing: samples 0.15 m apart at 10 Hz are closer than the wheel's 0.26 m
+resolution and only slow the kriging down). Thinning *averages* the samples of each window of track
+rather than dropping all but one: the mean of m samples keeps the signal and divides the variance of
+the white part of the sensor noise by m, and it keeps a moving neighbourhood of k points spanning k
+windows rather than k raw samples.
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import numpy as np
 
 from .settings import ProcessingParams
 
-__all__ = ["gate_mask", "trim_mask", "thin_mask"]
+__all__ = ["gate_mask", "trim_mask", "thin_mask", "thin_windows", "window_means"]
 
 
 def gate_mask(speed_m_s, depth_m, p: ProcessingParams) -> tuple[np.ndarray, dict[str, int]]:
@@ -60,3 +63,17 @@ def thin_mask(x_m, y_m, spacing_m: float, track_id=None) -> np.ndarray:
             keep[i] = True
             last_x, last_y, last_t = x[i], y[i], tid[i]
     return keep
+
+
+def thin_windows(x_m, y_m, spacing_m: float, track_id=None) -> np.ndarray:
+    """Window index of each sample: a window starts where :func:`thin_mask` keeps a sample."""
+    return np.cumsum(thin_mask(x_m, y_m, spacing_m, track_id)) - 1
+
+
+def window_means(window: np.ndarray, *values) -> tuple[np.ndarray, ...]:
+    """Mean of each array over each window (windows numbered 0..m-1), plus the sample count last."""
+    w = np.asarray(window, int)
+    m = int(w.max()) + 1 if w.size else 0
+    count = np.bincount(w, minlength=m).astype(float)
+    means = tuple(np.bincount(w, weights=np.asarray(v, float), minlength=m) / count for v in values)
+    return (*means, count)

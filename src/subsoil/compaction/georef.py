@@ -91,10 +91,12 @@ def place_tine(t_cycle_s, fixes: GnssFixes, *, antenna_to_tine_m: float, max_gap
     t = np.asarray(t_cycle_s, float)
     # interval k holds t in [t_k, t_k+1]; a cycle is kept only if that interval is short enough
     k = np.searchsorted(fixes.t_s, t, side="right") - 1
-    inside = (k >= 0) & (k < len(fixes) - 1) | (t == fixes.t_s[-1])
+    inside = (k >= 0) & (k < len(fixes) - 1)
     k = np.clip(k, 0, len(fixes) - 2)
     gap = fixes.t_s[k + 1] - fixes.t_s[k]
-    keep = np.flatnonzero(inside & (gap <= max_gap_s) & np.isfinite(t))
+    # a cycle at the very time of a fix needs no interpolation, whatever gap follows it
+    on_fix = (t == fixes.t_s[k]) | (t == fixes.t_s[k + 1])
+    keep = np.flatnonzero(((inside & (gap <= max_gap_s)) | on_fix) & np.isfinite(t))
     tk = t[keep]
     ea = np.interp(tk, fixes.t_s, e)
     na = np.interp(tk, fixes.t_s, n)

@@ -119,8 +119,8 @@ def krige_points(x_m, y_m, values, targets_x, targets_y, model: gs.CovModel, nei
     eye = np.eye(k)
     for start in range(0, use.size, _BLOCK):
         rows = use[start:start + _BLOCK]
-        nb = pts[idx[rows]]  # (m, k, 2)
-        dij = np.linalg.norm(nb[:, :, None, :] - nb[:, None, :, :], axis=-1)
+        nx, ny = pts[idx[rows], 0], pts[idx[rows], 1]  # (m, k) neighbour coordinates
+        dij = np.hypot(nx[:, :, None] - nx[:, None, :], ny[:, :, None] - ny[:, None, :])
         a = np.ones((rows.size, k + 1, k + 1))
         a[:, :k, :k] = model.covariance(dij) + nugget * eye
         a[:, k, k] = 0.0

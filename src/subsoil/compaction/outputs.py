@@ -16,7 +16,7 @@ import csv
 from pathlib import Path
 
 import numpy as np
-import pyogrio
+import pyogrio.raw
 import rasterio
 import shapely
 from pyproj import CRS
@@ -45,7 +45,7 @@ def write_points_gpkg(path: str | Path, points: dict[str, np.ndarray], crs: CRS,
     geom = shapely.to_wkb(shapely.points(np.asarray(points["easting_m"], float),
                                          np.asarray(points["northing_m"], float)))
     names, arrays = _columns(points)
-    pyogrio.write(str(path), geom, arrays, names, layer=layer, driver="GPKG", geometry_type="Point",
+    pyogrio.raw.write(str(path), geom, arrays, names, layer=layer, driver="GPKG", geometry_type="Point",
                   crs=crs.to_wkt())
     return path
 

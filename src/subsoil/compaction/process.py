@@ -21,6 +21,7 @@ go into :attr:`Samples.counts` and one warning line (:meth:`Samples.warning`).
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,17 +29,17 @@ import numpy as np
 from pyproj import CRS
 
 from ..errors import DataError
-from .clean import gate_mask, thin_mask, trim_mask
+from .clean import gate_mask, thin_windows, trim_mask, window_means
 from .georef import from_utm, place_tine
 from .model import DraughtModel
 from .nmea import GnssFixes, NmeaCounts, parse_nmea
 from .settings import ProcessingParams
 
 __all__ = ["CSV_REQUIRED", "CSV_OPTIONAL", "CompactionLog", "read_log", "Samples", "process_log",
-           "DEPTH_SOURCES"]
+           "DEPTH_SOURCES", "sinkage_offset", "depth_checks_from_events"]
 
 CSV_REQUIRED = ("t_s", "lat_deg", "lon_deg", "depth_m", "draught_n", "moisture_pct")
-CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "setpoint_depth_m")
+CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "setpoint_depth_m", "depth_check_m")
 DEPTH_SOURCES = ("measured", "setpoint")
 N_PER_KN = 1000.0
 _SQLITE_MAGIC = b"SQLite format 3\x00"
@@ -57,6 +58,7 @@ class CompactionLog:
     fixes: GnssFixes
     malformed_rows: int = 0
     meta: dict = field(default_factory=dict)
+    depth_checks: tuple = ()  # (t_s, true tine depth read by a spade check [m])
 
 
 def _fixes_from_rows(t, lat, lon, quality, hdop) -> GnssFixes:
@@ -96,7 +98,9 @@ def _read_csv(path: Path) -> CompactionLog:
     cycles = {"t_s": c["t_s"], "depth_measured_m": c["depth_m"], "draught_n": c["draught_n"],
               "moisture_pct": c["moisture_pct"], "speed_m_s": c.get("speed_m_s", np.full(n, np.nan)),
               "setpoint_depth_m": c.get("setpoint_depth_m", np.full(n, np.nan))}
-    return CompactionLog(str(path), "csv", cycles, fixes, int(bad.sum()))
+    check = c.get("depth_check_m", np.full(n, np.nan))
+    checks = tuple((float(t), float(d)) for t, d in zip(c["t_s"], check) if np.isfinite(t) and np.isfinite(d))
+    return CompactionLog(str(path), "csv", cycles, fixes, int(bad.sum()), {}, checks)
 
 
 def _read_runlog(path: Path) -> CompactionLog:
@@ -106,7 +110,43 @@ def _read_runlog(path: Path) -> CompactionLog:
         cyc = log.cycles(list(_RUNLOG_COLUMNS))
         fixes = parse_nmea(log.nmea())
         meta = dict(log.meta)
-    return CompactionLog(str(path), "runlog", cyc, fixes, 0, meta)
+        checks = depth_checks_from_events(log.events())
+    return CompactionLog(str(path), "runlog", cyc, fixes, 0, meta, checks)
+
+
+def depth_checks_from_events(events) -> tuple:
+    """``(t_s, depth_m)`` of the ``depth_check`` events of a run log (detail ``{"depth_m": ...}``)."""
+    out = []
+    for ev in events:
+        if ev.get("kind") != "depth_check":
+            continue
+        try:
+            detail = ev["detail"] if isinstance(ev["detail"], dict) else json.loads(ev["detail"])
+            depth = float(detail["depth_m"])
+        except (TypeError, ValueError, KeyError):
+            continue  # a damaged check is no check
+        if np.isfinite(depth):
+            out.append((float(ev["t_s"]), depth))
+    return tuple(out)
+
+
+def sinkage_offset(log: CompactionLog) -> tuple[float, int]:
+    """Mean (measured - checked) depth at the spade checks [m] and the number of checks used.
+
+    The measured depth of a check is that of the logged cycle nearest in time. This is the paper's
+    per-field mean correction of the wheel's sinkage.
+    """
+    t = np.asarray(log.cycles["t_s"], float)
+    d = np.asarray(log.cycles["depth_measured_m"], float)
+    ok = np.isfinite(t) & np.isfinite(d)
+    if not log.depth_checks or not ok.any():
+        return 0.0, 0
+    t, d = t[ok], d[ok]
+    diffs = []
+    for tc, dc in log.depth_checks:
+        i = int(np.argmin(np.abs(t - tc)))
+        diffs.append(d[i] - dc)
+    return float(np.mean(diffs)), len(diffs)
 
 
 def read_log(path: str | Path) -> CompactionLog:
@@ -125,7 +165,11 @@ def read_log(path: str | Path) -> CompactionLog:
 
 @dataclass(frozen=True)
 class Samples:
-    """Mapped samples: ``points`` (name -> (n,) array, UTM ``easting_m``/``northing_m`` of the tine)."""
+    """Cleaned samples: ``points`` (name -> (n,) array, UTM ``easting_m``/``northing_m`` of the tine).
+
+    Every cleaned sample is kept with every logged field; ``window`` numbers the thinning windows whose
+    means (:meth:`windows`) are what gets kriged.
+    """
 
     points: dict
     crs: CRS
@@ -133,9 +177,22 @@ class Samples:
     reference_depth_m: float
     depth_source: str
     model: DraughtModel
+    depth_offset_m: float = 0.0
 
     def __len__(self) -> int:
         return int(self.points["easting_m"].size)
+
+    def windows(self, values=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(easting, northing, value, samples) averaged over each thinning window: the kriging input.
+
+        ``values`` defaults to ``bulk_density_ref``; pass another per-sample array to average it the same way.
+        """
+        p = self.points
+        v = p["bulk_density_ref"] if values is None else values
+        if not len(self):
+            empty = np.zeros(0)
+            return empty, empty, empty, empty
+        return window_means(p["window"], p["easting_m"], p["northing_m"], v)
 
     @property
     def bad_records(self) -> int:
@@ -160,8 +217,14 @@ def _track_ids(t_s: np.ndarray, gap_s: float) -> np.ndarray:
 
 
 def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
-                reference_depth_m: float | None = None, depth_source: str = "measured") -> Samples:
-    """Bulk-density samples at the reference depth from a log (see module docstring)."""
+                reference_depth_m: float | None = None, depth_source: str = "measured",
+                depth_offset_m: float | None = None) -> Samples:
+    """Bulk-density samples at the reference depth from a log (see module docstring).
+
+    The measured depth is corrected by ``depth_offset_m`` [m] (subtracted); by default the offset is
+    measured from the log's spade checks (:func:`sinkage_offset`) or, without checks, taken from
+    ``p.depth_offset``.
+    """
     if depth_source not in DEPTH_SOURCES:
         raise ValueError(f"depth_source must be one of {DEPTH_SOURCES}, got {depth_source!r}")
     d_ref = p.reference_depth if reference_depth_m is None else float(reference_depth_m)
@@ -169,9 +232,16 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
         raise DataError(f"reference depth must be > 0 m, got {d_ref:g}")
     cyc = {k: np.asarray(v, float) for k, v in log.cycles.items()}
     n_total = cyc["t_s"].size
-    depth_key = "depth_measured_m" if depth_source == "measured" else "setpoint_depth_m"
-    depth = cyc[depth_key]
-    counts = {"cycles": n_total, "malformed_rows": log.malformed_rows,
+    offset, n_checks = sinkage_offset(log)
+    if depth_offset_m is not None:
+        offset, n_checks = float(depth_offset_m), 0
+    elif not n_checks:
+        offset = p.depth_offset
+    if depth_source == "measured":
+        depth = cyc["depth_measured_m"] - offset
+    else:
+        depth, offset, n_checks = cyc["setpoint_depth_m"], 0.0, 0
+    counts = {"cycles": n_total, "depth_checks": n_checks, "malformed_rows": log.malformed_rows,
               "nmea_malformed": log.fixes.counts.malformed, "nmea_no_fix": log.fixes.counts.no_fix}
     finite = np.isfinite(cyc["t_s"]) & np.isfinite(cyc["draught_n"]) & np.isfinite(cyc["moisture_pct"]) \
         & np.isfinite(depth)
@@ -200,15 +270,14 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     counts["trimmed"] = int((~trim).sum())
     idx, e, n, head, qual, hdop = idx[trim], e[trim], n[trim], head[trim], qual[trim], hdop[trim]
     rho_at_depth, rho_ref, d_used = rho_at_depth[trim], rho_ref[trim], d_used[trim]
-    thin = thin_mask(e, n, p.thin_spacing, _track_ids(cyc["t_s"][idx], p.max_gnss_gap))
-    counts["thinned"] = int((~thin).sum())
-    sel = np.flatnonzero(thin)
-    lat, lon = from_utm(e[sel], n[sel], place.crs)
-    points = {"easting_m": e[sel], "northing_m": n[sel], "lat_deg": lat, "lon_deg": lon}
+    window = thin_windows(e, n, p.thin_spacing, _track_ids(cyc["t_s"][idx], p.max_gnss_gap))
+    lat, lon = from_utm(e, n, place.crs)
+    points = {"easting_m": e, "northing_m": n, "lat_deg": lat, "lon_deg": lon}
     for k, v in cyc.items():
-        points[k] = v[idx[sel]]
-    points.update({"heading_deg": head[sel], "fix_quality": qual[sel].astype(float), "hdop": hdop[sel],
-                   "depth_used_m": d_used[sel], "bulk_density_at_depth": rho_at_depth[sel],
-                   "bulk_density_ref": rho_ref[sel]})
-    counts["mapped"] = int(sel.size)
-    return Samples(points, place.crs, counts, d_ref, depth_source, model)
+        points[k] = v[idx]
+    points.update({"heading_deg": head, "fix_quality": qual.astype(float), "hdop": hdop,
+                   "depth_used_m": d_used, "bulk_density_at_depth": rho_at_depth,
+                   "bulk_density_ref": rho_ref, "window": window.astype(float)})
+    counts["mapped"] = int(idx.size)
+    counts["windows"] = int(window.max()) + 1 if window.size else 0
+    return Samples(points, place.crs, counts, d_ref, depth_source, model, offset)

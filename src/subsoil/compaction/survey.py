@@ -37,7 +37,8 @@ from .nmea import format_gga, format_rmc
 from .settings import read_compaction_preset
 
 __all__ = ["SurveyParams", "ZoneParams", "SurveySettings", "load_survey_settings", "SoilTruth", "realise_truth",
-           "LineRecords", "drive_lines", "write_survey_log", "line_positions"]
+           "LineRecords", "drive_lines", "SurveyRecords", "simulate_records", "write_survey_log", "records_as_log",
+           "line_positions", "zone_excess"]
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,8 @@ class SurveyParams:
     gnss_hdop: float = param("1", gt=0, doc="HDOP written in GGA")
     gnss_satellites: int = param("1", gt=3)
     antenna_to_tine: float = param("m", doc="true antenna-to-tine distance on the twin")
+    depth_checks: int = param("1", ge=0, doc="spade checks of the true depth logged as 'depth_check' events")
+    depth_check_sd: float = param("m", ge=0, doc="reading error of a spade check")
     turn_time: float = param("s", ge=0, doc="headland turn between lines (nothing logged)")
     depth_sensor: str = param("", choices=("wheel", "ultrasonic"))
     field_preset: str = param("", doc="field preset of the terrain (surface, clods, ...)")
@@ -181,18 +184,27 @@ class LineRecords:
     ultrasonic_m: np.ndarray | None
     setpoint_depth_m: float
 
+    def rows(self, start: int, stop: int) -> "LineRecords":
+        """Lines ``start:stop`` only (e.g. one field of a batch driven together)."""
+        cut = (lambda a: None if a is None else a[start:stop])
+        return LineRecords(self.s_m, self.depth_true_m[start:stop], self.depth_measured_m[start:stop],
+                           self.command_v[start:stop], cut(self.lvdt_v), cut(self.ultrasonic_m), self.setpoint_depth_m)
 
-def drive_lines(sv: SurveyParams, controller, *, seed: int, machine=None, field=None) -> LineRecords:
-    """Drive every line once with the closed-loop twin (one batch row per line)."""
+
+def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, machine=None, field=None) -> LineRecords:
+    """Drive every line of ``fields`` surveys with the closed-loop twin, all as one batch.
+
+    Row ``j * sv.lines + i`` is line ``i`` of field ``j``; each row has its own random terrain.
+    """
     from ..machine import load_machine  # noqa: PLC0415 (the simulator is heavy; load only to drive)
     from ..plant.field import load_field  # noqa: PLC0415
     from ..sim.closed_loop import run_pass  # noqa: PLC0415
 
     machine = machine or load_machine(sv.machine_preset)
     field = field or load_field(sv.field_preset)
-    res = run_pass(machine, field, controller, speed_m_s=sv.speed, length_m=sv.field_length, batch=sv.lines,
-                   seed=seed, setpoint_depth_m=sv.setpoint_depth, sensor=sv.depth_sensor,
-                   output_rate_hz=sv.log_rate)
+    res = run_pass(machine, field, controller, speed_m_s=sv.speed, length_m=sv.field_length,
+                   batch=sv.lines * int(fields), seed=seed, setpoint_depth_m=sv.setpoint_depth,
+                   sensor=sv.depth_sensor, output_rate_hz=sv.log_rate)
     s = np.asarray(res.x_m, float)
     s = s - s[0]
     return LineRecords(s, np.asarray(res.depth_true_m), np.asarray(res.depth_measured_m), np.asarray(res.command_v),
@@ -204,63 +216,122 @@ def _start_time(sv: SurveyParams) -> _dt.datetime:
     return _dt.datetime(2004, 5, 4, 10, 0, 0, tzinfo=_dt.timezone.utc)
 
 
-def write_survey_log(path: str | Path, s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
-                     rng: np.random.Generator, controller_json: dict | None, meta: dict | None = None) -> dict:
-    """Sample the truth along the lines, add sensor noise and write the run log; return a summary.
+@dataclass(frozen=True)
+class SurveyRecords:
+    """A simulated survey as a logger would record it: cycle columns, raw NMEA rows and events."""
+
+    cycles: dict  # run-log cycle column -> (n,) array (mode as a str array)
+    nmea: list  # (t_s, sentence)
+    events: list  # (t_s, kind, detail)
+    meta: dict
+
+
+def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *, rng: np.random.Generator,
+                     controller_json: dict | None) -> SurveyRecords:
+    """Sample the truth along the lines and add the loggers' noise (see module docstring).
 
     Line ``i`` runs east for even ``i`` and west for odd ``i`` (back and forth), at northing
-    ``line_positions(sv)[i]`` from the field's south-west corner.
+    ``line_positions(sv)[i]`` from the field's south-west corner; lines follow each other in time
+    with ``turn_time`` between them.
     """
-    from ..runlog import RunLogWriter  # noqa: PLC0415
-
     sv, soil = s.survey, s.soil
     ys = line_positions(sv)
     crs = utm_crs(sv.origin_lat, sv.origin_lon)
-    e0, n0 = to_utm(sv.origin_lat, sv.origin_lon, crs)
+    e0, n0 = (float(v) for v in to_utm(sv.origin_lat, sv.origin_lon, crs))
     n_lines, n = lines.depth_true_m.shape
     if n_lines != sv.lines:
         raise DataError(f"twin drove {n_lines} lines, survey has {sv.lines}")
     dt = 1.0 / sv.log_rate
     duration = (n - 1) * dt
     start = _start_time(sv)
-    mode = "auto" if controller_json is not None else "manual"
-    info = {"kind": "compaction-survey", "field_origin_utm": [float(e0), float(n0)], "crs": f"EPSG:{crs.to_epsg()}",
-            "line_northings_m": ys.tolist(), "machine_preset": sv.machine_preset, "controller": controller_json,
+    cols: dict[str, list] = {k: [] for k in ("t_s", "setpoint_depth_m", "depth_measured_m", "depth_true_m",
+                                             "command_v", "draught_n", "moisture_pct", "speed_m_s")}
+    if lines.lvdt_v is not None:
+        cols["lvdt_v"] = []
+    if lines.ultrasonic_m is not None:
+        cols["ultrasonic_m"] = []
+    nmea: list = []
+    events: list = []
+    for i in range(n_lines):
+        east = i % 2 == 0
+        x_tine = lines.s_m if east else sv.field_length - lines.s_m
+        y_tine = np.full(n, ys[i])
+        heading = 90.0 if east else 270.0
+        rho_ref, grad, w = truth.at(x_tine, y_tine)
+        depth = lines.depth_true_m[i]
+        d_true = draught_n(soil, rho_ref, w, depth, depth_gradient=grad)
+        h = np.radians(heading)
+        ant_e = e0 + x_tine + sv.antenna_to_tine * np.sin(h) + sv.gnss_noise * rng.standard_normal(n)
+        ant_n = n0 + y_tine + sv.antenna_to_tine * np.cos(h) + sv.gnss_noise * rng.standard_normal(n)
+        lat, lon = from_utm(ant_e, ant_n, crs)
+        t = i * (duration + sv.turn_time) + np.arange(n) * dt
+        events.append((float(t[0]), "line", {"index": i, "northing_m": float(ys[i]),
+                                              "direction": "east" if east else "west"}))
+        for k in range(n):
+            when = start + _dt.timedelta(seconds=float(t[k]))
+            nmea.append((float(t[k]), format_gga(when, lat[k], lon[k], quality=4, satellites=sv.gnss_satellites,
+                                                 hdop=sv.gnss_hdop)))
+            nmea.append((float(t[k]), format_rmc(when, lat[k], lon[k], speed_m_s=sv.speed, course_deg=heading)))
+        cols["t_s"].append(t)
+        cols["setpoint_depth_m"].append(np.full(n, lines.setpoint_depth_m))
+        cols["depth_measured_m"].append(lines.depth_measured_m[i])
+        cols["depth_true_m"].append(depth)
+        cols["command_v"].append(lines.command_v[i])
+        cols["draught_n"].append(d_true * (1.0 + soil.load_cell_noise * rng.standard_normal(n)))
+        cols["moisture_pct"].append(w + soil.moisture_sensor_noise * rng.standard_normal(n))
+        cols["speed_m_s"].append(np.full(n, sv.speed))
+        if lines.lvdt_v is not None:
+            cols["lvdt_v"].append(lines.lvdt_v[i])
+        if lines.ultrasonic_m is not None:
+            cols["ultrasonic_m"].append(lines.ultrasonic_m[i])
+    cycles = {k: np.concatenate(v) for k, v in cols.items()}
+    # spade checks: the operator stops, digs out the tine's furrow and reads its true depth (with ruler
+    # error) at random moments; logged as events, they give the map its per-field sinkage correction
+    if sv.depth_checks:
+        picks = np.sort(rng.choice(cycles["t_s"].size, size=min(sv.depth_checks, cycles["t_s"].size), replace=False))
+        for i in picks:
+            read = cycles["depth_true_m"][i] + sv.depth_check_sd * rng.standard_normal()
+            events.append((float(cycles["t_s"][i]), "depth_check", {"depth_m": float(read)}))
+    cycles["mode"] = np.full(cycles["t_s"].size, "auto" if controller_json is not None else "manual", dtype=object)
+    meta = {"kind": "compaction-survey", "field_origin_utm": [e0, n0], "crs": f"EPSG:{crs.to_epsg()}",
+            "field_size_m": [sv.field_length, sv.field_width], "line_northings_m": ys.tolist(),
+            "machine_preset": sv.machine_preset, "field_preset": sv.field_preset, "controller": controller_json,
             "start_time": start.isoformat()}
+    return SurveyRecords(cycles, nmea, events, meta)
+
+
+def write_survey_log(path: str | Path, rec: SurveyRecords, meta: dict | None = None) -> dict:
+    """Write simulated records as a subsoil run log (SQLite); return a summary."""
+    from ..runlog import RunLogWriter  # noqa: PLC0415
+
+    info = dict(rec.meta)
     info.update(meta or {})
-    cycles = 0
+    names = list(rec.cycles)
+    n = rec.cycles["t_s"].size
+    by_time = sorted(rec.nmea, key=lambda r: r[0])
+    j = 0
+    ev = sorted(rec.events, key=lambda r: r[0])
+    e = 0
     with RunLogWriter(path, meta=info) as log:
-        for i in range(n_lines):
-            east = i % 2 == 0
-            x_tine = lines.s_m if east else sv.field_length - lines.s_m
-            y_tine = np.full(n, ys[i])
-            heading = 90.0 if east else 270.0
-            rho_ref, grad, w = truth.at(x_tine, y_tine)
-            depth = lines.depth_true_m[i]
-            d_true = draught_n(soil, rho_ref, w, depth, depth_gradient=grad)
-            d_meas = d_true * (1.0 + soil.load_cell_noise * rng.standard_normal(n))
-            w_meas = w + soil.moisture_sensor_noise * rng.standard_normal(n)
-            h = np.radians(heading)
-            ant_e = e0 + x_tine + sv.antenna_to_tine * np.sin(h) + sv.gnss_noise * rng.standard_normal(n)
-            ant_n = n0 + y_tine + sv.antenna_to_tine * np.cos(h) + sv.gnss_noise * rng.standard_normal(n)
-            lat, lon = from_utm(ant_e, ant_n, crs)
-            t0 = i * (duration + sv.turn_time)
-            log.event(t0, "line", {"index": i, "northing_m": float(ys[i]), "direction": "east" if east else "west"})
-            for k in range(n):
-                t = t0 + k * dt
-                when = start + _dt.timedelta(seconds=t)
-                log.nmea(t, format_gga(when, lat[k], lon[k], quality=4, satellites=sv.gnss_satellites,
-                                       hdop=sv.gnss_hdop))
-                log.nmea(t, format_rmc(when, lat[k], lon[k], speed_m_s=sv.speed, course_deg=heading))
-                row = {"t_s": t, "mode": mode, "setpoint_depth_m": lines.setpoint_depth_m,
-                       "depth_measured_m": lines.depth_measured_m[i, k], "depth_true_m": depth[k],
-                       "command_v": lines.command_v[i, k], "draught_n": d_meas[k], "moisture_pct": w_meas[k],
-                       "speed_m_s": sv.speed}
-                if lines.lvdt_v is not None:
-                    row["lvdt_v"] = lines.lvdt_v[i, k]
-                if lines.ultrasonic_m is not None:
-                    row["ultrasonic_m"] = lines.ultrasonic_m[i, k]
-                log.cycle(**row)
-                cycles += 1
-    return {"path": str(path), "cycles": cycles, "lines": n_lines, "crs": f"EPSG:{crs.to_epsg()}",
-            "origin_utm": (float(e0), float(n0))}
+        for i in range(n):
+            t = rec.cycles["t_s"][i]
+            while e < len(ev) and ev[e][0] <= t:
+                log.event(*ev[e])
+                e += 1
+            while j < len(by_time) and by_time[j][0] <= t:
+                log.nmea(*by_time[j])
+                j += 1
+            log.cycle(**{k: rec.cycles[k][i] for k in names})
+        for row in by_time[j:]:
+            log.nmea(*row)
+    return {"path": str(path), "cycles": int(n), "nmea": len(rec.nmea), "crs": rec.meta["crs"]}
+
+
+def records_as_log(rec: SurveyRecords, name: str = "<survey>"):
+    """The records as a :class:`~subsoil.compaction.process.CompactionLog`, without a file."""
+    from .nmea import parse_nmea  # noqa: PLC0415
+    from .process import CompactionLog  # noqa: PLC0415
+
+    cyc = {k: np.asarray(v, float) for k, v in rec.cycles.items() if k != "mode"}
+    checks = tuple((t, d["depth_m"]) for t, kind, d in rec.events if kind == "depth_check")
+    return CompactionLog(name, "runlog", cyc, parse_nmea(rec.nmea), 0, dict(rec.meta), checks)

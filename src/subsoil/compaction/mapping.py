@@ -1,0 +1,107 @@
+"""A log to map products in one call: read, process, krige, write GeoPackage, GeoTIFF, PNG and CSV.
+
+Outputs are written to a temporary name and renamed into place, so a failure half-way never leaves a
+truncated file nor destroys the previous good one; the log itself is opened read-only.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from .kriging import MapGrid, krige_grid
+from .model import DraughtModel
+from .outputs import write_geotiff, write_png, write_points_csv, write_points_gpkg
+from .process import CompactionLog, Samples, process_log, read_log
+from .settings import MappingSettings
+
+__all__ = ["MapResult", "make_map", "map_samples", "write_products", "OUTPUT_NAMES"]
+
+OUTPUT_NAMES = {"gpkg": "samples.gpkg", "csv": "samples.csv", "geotiff": "bulk_density.tif",
+                "png": "bulk_density.png"}
+
+
+@dataclass(frozen=True)
+class MapResult:
+    samples: Samples
+    grid: MapGrid
+    outputs: dict
+
+    def warnings(self) -> list[str]:
+        w = [self.samples.warning()] if self.samples.warning() else []
+        return w + list(self.grid.warnings)
+
+    def summary(self) -> dict:
+        g = self.grid
+        vals = g.value[np.isfinite(g.value)]
+        return {
+            "points": len(self.samples), "counts": self.samples.counts, "crs": f"EPSG:{self.samples.crs.to_epsg()}",
+            "reference_depth_m": self.samples.reference_depth_m, "depth_source": self.samples.depth_source,
+            "depth_offset_m": self.samples.depth_offset_m,
+            "model": self.samples.model.to_dict(), "method": g.method,
+            "variogram": g.variogram.to_dict() if g.variogram else None,
+            "grid": {"nx": int(g.x_m.size), "ny": int(g.y_m.size), "resolution_m": g.resolution_m,
+                     "bulk_density_mean": float(vals.mean()) if vals.size else None,
+                     "bulk_density_min": float(vals.min()) if vals.size else None,
+                     "bulk_density_max": float(vals.max()) if vals.size else None},
+            "warnings": self.warnings(), "outputs": self.outputs,
+        }
+
+
+def map_samples(samples: Samples, settings: MappingSettings, *, resolution_m: float | None = None,
+                bounds=None, seed: int = 0) -> MapGrid:
+    """Krige the samples' bulk density at the reference depth."""
+    if len(samples) == 0:
+        raise DataError("nothing to map: every sample was rejected (see the counts)")
+    res = settings.processing.resolution if resolution_m is None else float(resolution_m)
+    x, y, v, _n = samples.windows()
+    return krige_grid(x, y, v, res, settings.kriging, bounds=bounds, seed=seed)
+
+
+def _atomic(path: Path, writer) -> str:
+    tmp = path.with_name(f".partial-{path.name}")  # same suffix: writers pick the format by it
+    if tmp.exists():
+        tmp.unlink()
+    try:
+        writer(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return str(path)
+
+
+def write_products(out_dir: str | Path, samples: Samples, grid: MapGrid, *, png: bool = True) -> dict:
+    """Write the four products into ``out_dir``; return ``{kind: path}``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    pts = samples.points
+    model_note = "illustrative draught model (not calibrated)" if samples.model.illustrative else \
+        f"draught model: {samples.model.source}"
+    paths = {
+        "gpkg": _atomic(out / OUTPUT_NAMES["gpkg"], lambda p: write_points_gpkg(p, pts, samples.crs)),
+        "csv": _atomic(out / OUTPUT_NAMES["csv"], lambda p: write_points_csv(p, pts)),
+        "geotiff": _atomic(out / OUTPUT_NAMES["geotiff"], lambda p: write_geotiff(p, grid, samples.crs)),
+    }
+    if png:
+        paths["png"] = _atomic(out / OUTPUT_NAMES["png"], lambda p: write_png(
+            p, grid, samples.crs, points_x=pts["easting_m"], points_y=pts["northing_m"],
+            reference_depth_m=samples.reference_depth_m, model_note=model_note))
+    return paths
+
+
+def make_map(log: str | Path | CompactionLog, model: DraughtModel, settings: MappingSettings, *,
+             out_dir: str | Path | None, reference_depth_m: float | None = None, resolution_m: float | None = None,
+             depth_source: str = "measured", depth_offset_m: float | None = None, bounds=None,
+             png: bool = True) -> MapResult:
+    """Process a log (path or already read) and map it; write the products when ``out_dir`` is given."""
+    data = log if isinstance(log, CompactionLog) else read_log(log)
+    samples = process_log(data, model, settings.processing, reference_depth_m=reference_depth_m,
+                          depth_source=depth_source, depth_offset_m=depth_offset_m)
+    grid = map_samples(samples, settings, resolution_m=resolution_m, bounds=bounds)
+    outputs = write_products(out_dir, samples, grid, png=png) if out_dir is not None else {}
+    return MapResult(samples, grid, outputs)

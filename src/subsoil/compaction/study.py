@@ -1,0 +1,155 @@
+"""The paper's point, measured: map error against the true field with and without depth control.
+
+On the same random fields (same soil truth, same terrain):
+
+(a) ``depth_ignored``   no depth control, and the model assumes the set depth;
+(b) ``depth_corrected`` no depth control, the measured depth used in the model and the correction to
+                        the reference depth;
+(c) ``controlled``      depth control (PIDF by default), measured depth used as in (b);
+
+plus ``noise_free``: a map kriged the same way from the *true* bulk density at the reference depth at the
+sample positions of (c): the error of sampling and interpolation alone, the floor for (c).
+
+The error is the RMSE [Mg m^-3] between the kriged map and the true bulk density at the reference
+depth, over the map cells whose centres lie in the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .kriging import MapGrid, krige_grid
+from .mapping import map_samples, write_products
+from .model import DraughtModel
+from .process import process_log
+from .settings import MappingSettings
+from .survey import SoilTruth, SurveySettings, drive_lines, realise_truth, records_as_log, simulate_records, \
+    write_survey_log
+
+__all__ = ["CASES", "map_rmse", "FieldResult", "run_study", "summarise"]
+
+CASES = ("depth_ignored", "depth_corrected", "controlled", "noise_free")
+
+
+def map_rmse(grid: MapGrid, truth: SoilTruth, origin_utm: tuple[float, float]) -> float:
+    """RMSE [Mg m^-3] of the map against the true reference-depth density over cells inside the field."""
+    xx, yy = np.meshgrid(grid.x_m - origin_utm[0], grid.y_m - origin_utm[1])
+    inside = (xx >= truth.x_m[0]) & (xx <= truth.x_m[-1]) & (yy >= truth.y_m[0]) & (yy <= truth.y_m[-1])
+    true_rho, _, _ = truth.at(xx[inside], yy[inside])
+    err = grid.value[inside] - true_rho
+    err = err[np.isfinite(err)]
+    return float(np.sqrt(np.mean(err**2))) if err.size else float("nan")
+
+
+@dataclass(frozen=True)
+class FieldResult:
+    seed: int
+    rmse: dict  # case -> Mg m^-3 (None where the case was not run)
+    points: dict  # case -> samples mapped
+    outputs: dict  # case -> {kind: path}
+    warnings: list
+
+
+def _bounds(s: SurveySettings, origin) -> tuple[float, float, float, float]:
+    sv = s.survey
+    return (origin[0], origin[1], origin[0] + sv.field_length, origin[1] + sv.field_width)
+
+
+def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, *, seed: int, fields: int = 1,
+              controller=None, controller_json: dict | None = None, cases=CASES, resolution_m: float | None = None,
+              out_dir: str | Path | None = None, machine=None, field=None, progress=None) -> list[FieldResult]:
+    """Survey ``fields`` random fields in the requested cases and map each (see module docstring).
+
+    All fields' lines are driven as one batch of the twin (one uncontrolled batch for (a) and (b), one
+    controlled batch for (c)); field ``j`` has its own soil truth and logger noise, the same in every
+    case. ``controller`` is the run-time controller of (c). With ``out_dir`` the first field's run logs
+    and every case's map products are written under it.
+    """
+    root = np.random.SeedSequence(seed)
+    terrain_seq, *field_seqs = root.spawn(1 + int(fields))
+    terrain_seed = int(terrain_seq.generate_state(1)[0])
+    truths, noise_seeds = [], []
+    for fs in field_seqs:
+        truth_seq, noise_seq = fs.spawn(2)
+        truths.append(realise_truth(s, rng=np.random.default_rng(truth_seq)))
+        noise_seeds.append(noise_seq)
+    need = {"uncontrolled": any(c in cases for c in ("depth_ignored", "depth_corrected")),
+            "controlled": any(c in cases for c in ("controlled", "noise_free"))}
+    driven = {}
+    for name, ctrl in (("uncontrolled", None), ("controlled", controller)):
+        if need[name]:
+            if progress:
+                progress(f"driving {fields} x {s.survey.lines} survey lines {name}")
+            driven[name] = drive_lines(s.survey, ctrl, seed=terrain_seed, fields=fields, machine=machine, field=field)
+    out = Path(out_dir) if out_dir is not None else None
+    results = []
+    n_lines = s.survey.lines
+    for j, truth in enumerate(truths):
+        if progress:
+            progress(f"mapping field {j + 1}/{fields}")
+        logs = {}
+        outputs: dict = {}
+        for name, lines in driven.items():
+            cj = controller_json if name == "controlled" else None
+            rec = simulate_records(s, truth, lines.rows(j * n_lines, (j + 1) * n_lines),
+                                   rng=np.random.default_rng(noise_seeds[j]), controller_json=cj)
+            if out is not None and j == 0:
+                out.mkdir(parents=True, exist_ok=True)
+                log_path = out / f"survey-{name}.sqlite"
+                if log_path.exists():
+                    log_path.unlink()  # a re-run of the study replaces its own simulated log
+                write_survey_log(log_path, rec, {"seed": seed, "field": j, "case": name})
+                outputs[f"log_{name}"] = str(log_path)
+            logs[name] = records_as_log(rec, f"survey-{name}")
+        results.append(_map_cases(s, mapping, model, truth, logs, cases, resolution_m,
+                                  out / f"field-{j}" if out is not None and fields > 1 else out, seed, outputs))
+    return results
+
+
+def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, outputs) -> FieldResult:
+    origin = tuple(logs[next(iter(logs))].meta["field_origin_utm"])
+    bounds = _bounds(s, origin)
+    rmse: dict = {c: None for c in CASES}
+    points: dict = {c: None for c in CASES}
+    warnings: list = []
+    samples_c = None
+    for case, log_name, depth_source in (("depth_ignored", "uncontrolled", "setpoint"),
+                                         ("depth_corrected", "uncontrolled", "measured"),
+                                         ("controlled", "controlled", "measured")):
+        if case not in cases and not (case == "controlled" and "noise_free" in cases):
+            continue
+        samples = process_log(logs[log_name], model, mapping.processing, reference_depth_m=truth.reference_depth_m,
+                              depth_source=depth_source)
+        grid = map_samples(samples, mapping, resolution_m=resolution_m, bounds=bounds)
+        samples_c = samples if case == "controlled" else samples_c
+        if case not in cases:
+            continue
+        rmse[case] = map_rmse(grid, truth, origin)
+        points[case] = len(samples)
+        warnings += [f"{case}: {w}" for w in ([samples.warning()] if samples.warning() else []) + list(grid.warnings)]
+        if out is not None:
+            outputs[case] = write_products(out / case, samples, grid)
+    if "noise_free" in cases and samples_c is not None:
+        # the true density at every cleaned sample of (c), averaged over the same windows
+        true_each, _, _ = truth.at(samples_c.points["easting_m"] - origin[0], samples_c.points["northing_m"] - origin[1])
+        px, py, true_at, _n = samples_c.windows(true_each)
+        res = mapping.processing.resolution if resolution_m is None else resolution_m
+        grid = krige_grid(px, py, true_at, res, mapping.kriging, bounds=bounds)
+        rmse["noise_free"] = map_rmse(grid, truth, origin)
+        points["noise_free"] = int(px.size)
+    return FieldResult(seed, rmse, points, outputs, warnings)
+
+
+def summarise(results: list[FieldResult]) -> dict:
+    """Mean, min and max RMSE per case over fields, and how often (c) < (b) < (a) held."""
+    out: dict = {}
+    for case in CASES:
+        v = np.array([r.rmse[case] for r in results if r.rmse[case] is not None], float)
+        out[case] = None if v.size == 0 else {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+    order = [r for r in results if None not in (r.rmse["depth_ignored"], r.rmse["depth_corrected"], r.rmse["controlled"])]
+    out["ordered_fraction"] = (float(np.mean([r.rmse["controlled"] < r.rmse["depth_corrected"] < r.rmse["depth_ignored"]
+                                              for r in order])) if order else None)
+    return out

@@ -1,0 +1,99 @@
+"""Multisine excitation: line sets, synthesis, Schroeder phases, crest-factor optimisation."""
+
+import numpy as np
+import pytest
+
+from subsoil.errors import SpecError
+from subsoil.ident.multisine import (
+    _lp_objective, crest_factor, design_multisine, excitation_lines, schroeder_phases, synthesise,
+)
+
+FS = 30.0
+
+
+def test_lines_cover_band_on_dft_grid():
+    n = 4096
+    df = FS / n
+    k = excitation_lines(n, FS, 0.05, 1.1, "full")
+    assert k[0] * df >= 0.05 and (k[0] - 1) * df < 0.05
+    assert k[-1] * df <= 1.1 and (k[-1] + 1) * df > 1.1
+    np.testing.assert_array_equal(np.diff(k), 1)
+
+
+def test_odd_and_random_odd_lines():
+    n = 4096
+    odd = excitation_lines(n, FS, 0.05, 1.1, "odd")
+    assert np.all(odd % 2 == 1)
+    ro = excitation_lines(n, FS, 0.05, 1.1, "random-odd", group_size=3, rng=np.random.default_rng(3))
+    assert set(ro) <= set(odd)
+    # exactly one line left out of every complete group of three consecutive odd lines
+    groups = odd[: odd.size // 3 * 3].reshape(-1, 3)
+    for g in groups:
+        assert np.isin(g, ro).sum() == 2, g
+    assert odd.size - ro.size == groups.shape[0]
+
+
+def test_synthesis_is_the_cosine_sum():
+    n = 64
+    lines = np.array([1, 3, 4, 7])
+    amps = np.array([1.0, 0.5, 2.0, 0.3])
+    ph = np.array([0.1, -1.0, 2.0, 3.0])
+    t = np.arange(n)
+    direct = sum(a * np.cos(2 * np.pi * k * t / n + p) for k, a, p in zip(lines, amps, ph))
+    np.testing.assert_allclose(synthesise(lines, amps, ph, n), direct, atol=1e-12)
+
+
+def test_schroeder_closed_form_for_flat_spectrum():
+    F = 25
+    i = np.arange(1, F + 1)
+    expected = np.mod(-np.pi * i * (i - 1) / F, 2 * np.pi)
+    got = schroeder_phases(np.ones(F))
+    np.testing.assert_allclose(np.exp(1j * got), np.exp(1j * expected), atol=1e-12)
+
+
+def test_lp_gradient_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    n, lines = 256, np.arange(3, 20)
+    amps = rng.uniform(0.5, 1.5, lines.size)
+    ph = rng.uniform(0, 2 * np.pi, lines.size)
+    f, g = _lp_objective(ph, lines, amps, n, 16)
+    h = 1e-6
+    fd = np.array([(_lp_objective(ph + h * e, lines, amps, n, 16)[0] - _lp_objective(ph - h * e, lines, amps, n, 16)[0])
+                   / (2 * h) for e in np.eye(lines.size)])
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind,n", [("full", 2048), ("odd", 4096), ("random-odd", 4096)])
+def test_optimised_crest_factor_acceptance(kind, n):
+    # issue 4: >= 30 lines over 0.05-1.1 Hz, crest factor <= 1.5, better than Schroeder on the same lines
+    ms = design_multisine(FS, n, 0.05, 1.1, kind=kind, phases="optimised")
+    assert ms.lines.size >= 30
+    assert ms.crest_factor <= 1.5, ms.crest_factor
+    schroeder = crest_factor(synthesise(ms.lines, ms.amplitudes, schroeder_phases(ms.amplitudes), n))
+    assert ms.crest_factor < schroeder - 0.2, (ms.crest_factor, schroeder)
+
+
+def test_signal_scaling_and_spectrum():
+    ms = design_multisine(FS, 512, 0.05, 1.1, kind="odd", phases="schroeder")
+    v = ms.signal(1.5, 5.0, periods=3)
+    assert v.size == 3 * 512
+    assert np.max(np.abs(v - 5.0)) == pytest.approx(1.5, rel=1e-12)
+    np.testing.assert_allclose(v[:512], v[512:1024])
+    spec = np.abs(np.fft.rfft(v[:512] - 5.0))
+    off = np.setdiff1d(np.arange(spec.size), ms.lines)
+    assert np.max(spec[off]) < 1e-10 * np.max(spec)
+    # flat amplitude spectrum
+    np.testing.assert_allclose(spec[ms.lines], spec[ms.lines][0], rtol=1e-10)
+
+
+@pytest.mark.parametrize("args,msg", [
+    (dict(kind="even"), "multisine kind must be one of full, odd, random-odd, got 'even'"),
+    (dict(f_max=16.0), "f_max 16 Hz must stay below the Nyquist frequency 15 Hz"),
+    (dict(f_min=2.0, f_max=1.0), "multisine band needs 0 < f_min < f_max, got 2 and 1 Hz"),
+    (dict(phases="magic"), "multisine phases must be one of schroeder, random, optimised, got 'magic'"),
+])
+def test_bad_specs(args, msg):
+    kw = dict(f_min=0.05, f_max=1.1)
+    kw.update(args)
+    with pytest.raises(SpecError, match="^" + msg.replace("(", r"\(").replace(")", r"\)") + "$"):
+        design_multisine(FS, 512, kw.pop("f_min"), kw.pop("f_max"), **kw)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from subsoil.errors import DataError
-from subsoil.sim.metrics import depth_metrics, summarise
+from subsoil.sim.metrics import depth_metrics, split_tail_s, summarise
 
 FS = 30.0
 
@@ -29,7 +29,7 @@ def test_band_split_separates_slow_and_fast_parts():
     t = _t()
     slow, fast = 0.03, 0.005
     d = 0.15 + slow * np.sin(2 * np.pi * 0.25 * t) + fast * np.sin(2 * np.pi * 4.0 * t)
-    m = depth_metrics(d[None], FS, skip_s=5.0, f_split=1.1, order=4)
+    m = depth_metrics(d[None], FS, skip_s=5.0, f_split=1.1, order=4, tail_s=split_tail_s(1.1))
     assert m.range_low_m[0] == pytest.approx(2 * slow, rel=0.01)
     assert m.range_high_m[0] == pytest.approx(2 * fast, rel=0.02)
 

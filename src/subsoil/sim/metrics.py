@@ -14,7 +14,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from ..errors import DataError
 
-__all__ = ["DepthMetrics", "depth_metrics", "split_band", "METRIC_NAMES", "summarise"]
+__all__ = ["DepthMetrics", "depth_metrics", "split_band", "split_tail_s", "METRIC_NAMES", "summarise"]
 
 METRIC_NAMES = ("range_m", "robust_range_m", "std_m", "range_low_m", "range_high_m")
 
@@ -38,7 +38,11 @@ def split_band(depth: np.ndarray, fs: float, f_split: float, order: int) -> tupl
     if not 0 < f_split < fs / 2:
         raise DataError(f"band split {f_split:g} Hz must lie below the Nyquist frequency {fs / 2:g} Hz")
     sos = butter(order, f_split, fs=fs, output="sos")
-    low = sosfiltfilt(sos, depth, axis=-1)
+    # Odd extension over ~4 periods of the split frequency, so slow content leaves no end transient
+    # (scipy's default pads a few samples only). Fast content at the very ends still leaks: callers
+    # that can, record a tail beyond the scored part (see depth_metrics' ``tail_s``).
+    padlen = min(depth.shape[-1] - 1, int(np.ceil(4 * fs / f_split)))
+    low = sosfiltfilt(sos, depth, axis=-1, padtype="odd", padlen=padlen)
     return low, depth - low
 
 
@@ -46,20 +50,28 @@ def _range(a: np.ndarray) -> np.ndarray:
     return np.max(a, axis=-1) - np.min(a, axis=-1)
 
 
-def depth_metrics(depth: np.ndarray, fs: float, *, skip_s: float, f_split: float, order: int) -> DepthMetrics:
-    """Metrics of ``depth`` (batch, n) sampled at ``fs`` (Hz), ignoring the first ``skip_s`` seconds.
+def split_tail_s(f_split: float) -> float:
+    """Record this long (s) beyond the scored part so the band split's end transient falls outside."""
+    return 4.0 / f_split
 
-    The band split filters the whole record first and then drops the start, so the filter's own
-    start-up transient does not count.
+
+def depth_metrics(depth: np.ndarray, fs: float, *, skip_s: float, f_split: float, order: int,
+                  tail_s: float = 0.0) -> DepthMetrics:
+    """Metrics of ``depth`` (batch, n) sampled at ``fs`` (Hz), ignoring the first ``skip_s`` seconds
+    and the last ``tail_s`` seconds.
+
+    The band split filters the whole record first and then drops the ends, so the zero-phase filter's
+    transients at either end do not count.
     """
     depth = np.atleast_2d(np.asarray(depth, float))
     start = int(round(skip_s * fs))
-    if depth.shape[-1] - start < 3 * order * 3 + 1:
+    stop = depth.shape[-1] - int(round(tail_s * fs))
+    if stop - start < 3 * order * 3 + 1:
         raise DataError(f"record too short for metrics: {depth.shape[-1] / fs:.1f} s with {skip_s:g} s skipped")
     if not np.all(np.isfinite(depth)):
         raise DataError("depth record holds non-finite values")
     low, high = split_band(depth, fs, f_split, order)
-    d, low, high = depth[:, start:], low[:, start:], high[:, start:]
+    d, low, high = depth[:, start:stop], low[:, start:stop], high[:, start:stop]
     p1, p99 = np.percentile(d, [1, 99], axis=-1)
     return DepthMetrics(
         range_m=_range(d),

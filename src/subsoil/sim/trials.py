@@ -10,7 +10,7 @@ from ..controllers.base import Controller
 from ..machine import Machine
 from ..plant.field import FieldParams
 from .closed_loop import PassResult, run_pass
-from .metrics import METRIC_NAMES, DepthMetrics, depth_metrics, summarise
+from .metrics import METRIC_NAMES, DepthMetrics, depth_metrics, split_tail_s, summarise
 from .settings import SimSettings, load_sim_settings
 
 __all__ = ["TrialResult", "run_trial", "fresh_seed"]
@@ -43,9 +43,11 @@ def run_trial(machine: Machine, field: FieldParams, controller: Controller | Non
     settings = settings or load_sim_settings()
     runs = settings.runs if runs is None else runs
     seed = fresh_seed() if seed is None else seed
-    res = run_pass(machine, field, controller, speed_m_s=speed_m_s, length_m=length_m, batch=runs, seed=seed,
-                   sensor=sensor, settings=settings, progress=progress)
+    # Drive on past the scored length so the band split's end transient falls off the record.
+    tail_s = split_tail_s(settings.band_split)
+    res = run_pass(machine, field, controller, speed_m_s=speed_m_s, length_m=length_m + tail_s * speed_m_s,
+                   batch=runs, seed=seed, sensor=sensor, settings=settings, progress=progress)
     score = lambda d: depth_metrics(d, res.fs, skip_s=settings.settle_time, f_split=settings.band_split,  # noqa: E731
-                                    order=settings.band_split_order)
+                                    order=settings.band_split_order, tail_s=tail_s)
     return TrialResult(seed=seed, speed_m_s=speed_m_s, length_m=length_m, passes=res,
                        true=score(res.depth_true_m), measured=score(res.depth_measured_m))

@@ -276,7 +276,7 @@ class FieldSurface:
     @property
     def dx(self) -> float:
         """Grid spacing (m)."""
-        return float(self.x[1] - self.x[0])
+        return self._cache["dx"] if "dx" in self._cache else self._cache.setdefault("dx", float(self.x[1] - self.x[0]))
 
     # --- sampling -------------------------------------------------------------------------------
     def _layer(self, layer: str | np.ndarray) -> np.ndarray:
@@ -319,12 +319,13 @@ class FieldSurface:
         # Uniform grid: the cell index is arithmetic, no search.
         pos = (xq - self.x[0]) / self.dx
         last = self.x.size - 1
-        if xq.size and (not np.all(np.isfinite(pos)) or pos.min() < -1e-9 or pos.max() > last + 1e-9):
+        # one min and one max; NaN fails both comparisons, so non-finite queries are caught too
+        if xq.size and not (pos.min() >= -1e-9 and pos.max() <= last + 1e-9):
             raise ModelError(
                 f"x outside the field surface [{self.x[0]:.3f}, {self.x[-1]:.3f}] m "
                 f"(got {np.nanmin(xq):.3f} .. {np.nanmax(xq):.3f} m)"
             )
-        pos = np.clip(pos, 0.0, last)
+        np.clip(pos, 0.0, last, out=pos)
         i = np.minimum(pos.astype(np.intp), last - 1)
         return i, pos - i
 

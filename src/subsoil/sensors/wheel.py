@@ -247,6 +247,8 @@ class WheelSensor:
         self.params = params
         self.field = field
         self.restitution = field.contact.restitution
+        self._lvdt = tuple(float(c) for c in params.lvdt_coefficients)
+        self._lsb = (params.adc_max - params.adc_min) / (2**params.adc_bits - 1)
 
     # --- surface --------------------------------------------------------------------------------
     def rolling_profile(self, surface: FieldSurface) -> np.ndarray:
@@ -333,13 +335,15 @@ class WheelSensor:
     def lvdt_reading(self, frame_height_m: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """LVDT volts: the true characteristic (stroke-limited) + noise, quantised by the ADC."""
         p = self.params
-        h = np.clip(frame_height_m, p.stroke_min, p.stroke_max)
-        volts = p.lvdt_volts(h)
+        h = np.minimum(np.maximum(frame_height_m, p.stroke_min), p.stroke_max)
+        volts = np.zeros_like(h)
+        for c in self._lvdt:  # Horner: the true characteristic p.lvdt_volts(h)
+            volts = volts * h + c
         if rng is not None and p.lvdt_noise > 0:
             volts = volts + p.lvdt_noise * rng.standard_normal(np.shape(volts))
-        lsb = (p.adc_max - p.adc_min) / (2**p.adc_bits - 1)
-        volts = p.adc_min + np.round((np.clip(volts, p.adc_min, p.adc_max) - p.adc_min) / lsb) * lsb
-        return volts
+        lsb = self._lsb
+        codes = np.round((np.minimum(np.maximum(volts, p.adc_min), p.adc_max) - p.adc_min) / lsb)
+        return p.adc_min + codes * lsb
 
     def calibrate(self, rng: np.random.Generator, points: int = 21, degree: int = 2) -> LvdtCalibration:
         """Simulate the paper's calibration: LVDT volts at ``points`` known frame heights over the

@@ -10,6 +10,7 @@ Examples::
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -118,8 +119,14 @@ class _Display:
 
 
 def run(args) -> int:
+    # what has been opened is closed in reverse order, however the run ends
+    with contextlib.ExitStack() as stack:
+        return _run(args, stack)
+
+
+def _run(args, stack: contextlib.ExitStack) -> int:
     from ..controllers.safety import SafetySupervisor  # noqa: PLC0415
-    from ..hardware.loop import ControlLoop, VirtualClock  # noqa: PLC0415
+    from ..hardware.loop import ControlLoop, VirtualClock, realtime_scheduling  # noqa: PLC0415
     from ..hardware.settings import load_realtime  # noqa: PLC0415
     from ..machine import load_machine  # noqa: PLC0415
     from ..runlog import RunLogWriter  # noqa: PLC0415
@@ -130,7 +137,6 @@ def run(args) -> int:
     rt = load_realtime(args.realtime)
     machine = load_machine(args.preset)
     meta_extra: dict = {"backend": args.backend, "realtime_preset": args.realtime}
-    cleanup = []
     virtual_clock = None
 
     if args.backend == "replay":
@@ -182,9 +188,11 @@ def run(args) -> int:
 
             conversion = DepthConversion.from_machine(machine)
             ecu = TractorEcuSimulator(machine.hitch_model(), rt.isobus, open_bus("virtual", channel)).start()
-            cleanup.append(ecu.stop)
+            stack.callback(ecu.stop)
             sensors = HitchWorldSensors(ecu, conversion, setpoint, lvdt_noise_v=rt.sim.lvdt_noise)
             backend = IsobusBackend(rt.isobus, sensors, open_bus(args.interface, channel))
+            stack.callback(backend.close)
+            backend.wait_for_status()
             meta_extra.update(interface=args.interface, channel=channel)
     _check_number(rate, "rate", "Hz")
     controller = _build_controller(ctrl_obj, machine, rate)
@@ -196,6 +204,7 @@ def run(args) -> int:
     if log_path:
         log = RunLogWriter(log_path, meta={"machine_preset": args.preset, "controller": ctrl_obj, **meta_extra},
                            commit_interval_s=rt.log.commit_interval)
+        stack.callback(log.close)
     display = None
     if sys.stdout.isatty() and not args.json:
         display = _Display(rate, args.backend)
@@ -212,9 +221,11 @@ def run(args) -> int:
             interrupted.set()
             loop.stop()
         old_handler = signal.signal(signal.SIGINT, _on_sigint)
+    sched = contextlib.nullcontext("virtual clock") if virtual_clock else realtime_scheduling(rt.loop.realtime_priority)
+    scheduling = stack.enter_context(sched)
     try:
         if log is not None:
-            log.event(0.0, "start", {"backend": args.backend, "rate_hz": rate})
+            log.event(0.0, "start", {"backend": args.backend, "rate_hz": rate, "scheduling": scheduling})
         if display is not None:
             display.live.start()
         duration = None if args.backend == "replay" and args.duration is None else (args.duration or 60.0)
@@ -225,14 +236,13 @@ def run(args) -> int:
         if old_handler is not None:
             signal.signal(signal.SIGINT, old_handler)
         backend.close()
-        for fn in cleanup:
-            fn()
         if log is not None:
             log.event(stats.cycles * stats.period_s if "stats" in locals() else 0.0, "stop",
                       {"interrupted": interrupted.is_set()})
             log.close()
     summary = stats.summary()
-    summary.update(log=log_path, backend=args.backend, rate_hz=rate, interrupted=interrupted.is_set())
+    summary.update(log=log_path, backend=args.backend, rate_hz=rate, interrupted=interrupted.is_set(),
+                   scheduling=scheduling)
     if args.backend == "replay":
         import numpy as np  # noqa: PLC0415
 

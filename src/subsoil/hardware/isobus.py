@@ -38,7 +38,7 @@ from ..errors import HardwareError
 from .backend import SensorFrame
 from .settings import IsobusSettings
 
-__all__ = ["HitchCodec", "HitchStatus", "IsobusBackend", "SensorSource", "LIMIT_STATUS", "load_dbc",
+__all__ = ["HitchCodec", "HitchStatus", "received_at", "IsobusBackend", "SensorSource", "LIMIT_STATUS", "load_dbc",
            "open_bus"]
 
 #: Rear hitch position limit status values (3 bits).
@@ -61,6 +61,18 @@ def open_bus(interface: str, channel: str, **kwargs) -> can.BusABC:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
         raise HardwareError(f"cannot open CAN bus {interface}:{channel} ({exc})") from None
+
+
+def received_at(msg: can.Message, clock: Callable[[], float]) -> float:
+    """When ``msg`` arrived, on ``clock``: now, minus how long it waited for the notifier thread.
+
+    python-can stamps each message on arrival (``timestamp``, wall-clock seconds); the notifier may
+    hand it over later on a loaded machine. Taking that wait off keeps a status from looking fresher
+    than it is. Stamps that are missing, in the future or older than a second are not trusted.
+    """
+    now = clock()
+    waited = time.time() - msg.timestamp if msg.timestamp else 0.0
+    return now - waited if 0.0 < waited < 1.0 else now
 
 
 @dataclass(frozen=True)
@@ -200,7 +212,7 @@ class IsobusBackend:
         status = self.codec.decode_status(msg)
         if status is not None:
             with self._lock:
-                self.status, self.status_time = status, self.clock()
+                self.status, self.status_time = status, received_at(msg, self.clock)
 
     def status_age_s(self) -> float:
         """Age of the newest status (s); infinite before the first one."""
@@ -234,6 +246,21 @@ class IsobusBackend:
                 continue  # a full TX queue: the next period tries again; the status watchdog decides
             self.sent += 1
             self.last_sent_time = self.clock()
+
+    def wait_for_status(self, timeout_s: float | None = None) -> HitchStatus:
+        """Block until the first Rear Hitch Status (default: up to ``status_timeout``).
+
+        Raises :class:`HardwareError` when none arrives: the tractor is not on the bus or not talking.
+        """
+        timeout = self.settings.status_timeout if timeout_s is None else timeout_s
+        end = self.clock() + timeout
+        while self.clock() < end:
+            with self._lock:
+                if self.status is not None:
+                    return self.status
+            self._stop.wait(min(self.settings.command_period / 10, max(end - self.clock(), 0)))
+        raise HardwareError(f"no Rear Hitch Status (PGN {self.codec.status_pgn}) from the tractor within "
+                            f"{timeout:g} s: is the bus connected and the tractor ECU on?")
 
     # --- loop side ----------------------------------------------------------------------------
     def read(self) -> SensorFrame:

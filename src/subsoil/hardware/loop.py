@@ -14,8 +14,11 @@ The controller gets the nominal period ``T`` as ``dt`` (it was discretised for i
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import inspect
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -27,7 +30,36 @@ from ..controllers.safety import SafetySupervisor, Verdict
 from .backend import Backend, SensorFrame
 from .convert import DepthConversion
 
-__all__ = ["ControlLoop", "LoopStats", "CycleRecord", "VirtualClock"]
+__all__ = ["ControlLoop", "LoopStats", "CycleRecord", "VirtualClock", "realtime_scheduling"]
+
+
+@contextlib.contextmanager
+def realtime_scheduling(priority: int):
+    """Real-time scheduling of the calling thread while the block runs; yields what was granted.
+
+    On Linux with permission (root or CAP_SYS_NICE) the thread gets ``SCHED_FIFO`` at ``priority``,
+    so other processes no longer delay its wake-ups; threads it starts meanwhile (the ISOBUS sender)
+    inherit it. Objects alive at entry are moved out of the garbage collector's reach
+    (:func:`gc.freeze`) so a collection pass does not stall a cycle. Both are undone on exit. Never
+    raises for lack of permission: it says so in the text it yields.
+    """
+    gc.freeze()
+    before = None
+    granted = "normal scheduling"
+    if priority > 0 and hasattr(os, "sched_setscheduler"):
+        try:
+            before = (os.sched_getscheduler(0), os.sched_getparam(0))
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            granted = f"SCHED_FIFO priority {priority}"
+        except OSError as exc:
+            before = None
+            granted = f"normal scheduling (SCHED_FIFO refused: {exc.strerror or exc})"
+    try:
+        yield granted
+    finally:
+        if before is not None:
+            os.sched_setscheduler(0, before[0], before[1])
+        gc.unfreeze()
 
 
 class VirtualClock:
@@ -238,7 +270,7 @@ class ControlLoop:
                 if done > start + nxt * T:  # still busy at the next deadline: skip the missed slots
                     st.overruns += 1
                     late_slots = int(math.floor((done - start) / T)) + 1
-                    st.skipped += late_slots - nxt
+                    st.skipped += min(late_slots, n_max) - nxt  # slots of the run that never ran
                     nxt = late_slots
                 k = nxt
         finally:

@@ -27,6 +27,7 @@ class LoopSettings:
     rate: float = param("Hz", gt=0, doc="control rate")
     busy_wait: float = param("s", ge=0, doc="final part of each wait spent spinning instead of sleeping")
     setpoint_depth: float = param("m", gt=0, doc="working depth set point")
+    realtime_priority: int = param("1", ge=0, le=99, doc="SCHED_FIFO priority asked for on Linux; 0: do not ask")
 
 
 @dataclass(frozen=True)

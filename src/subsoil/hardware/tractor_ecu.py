@@ -26,7 +26,7 @@ import numpy as np
 from ..plant.hitch import Hitch
 from .backend import SensorFrame
 from .convert import DepthConversion
-from .isobus import HitchCodec, HitchStatus
+from .isobus import HitchCodec, HitchStatus, received_at
 from .settings import IsobusSettings
 
 __all__ = ["TractorEcuSimulator", "HitchWorldSensors"]
@@ -72,8 +72,8 @@ class TractorEcuSimulator:
         if pct is None:
             return
         with self._lock:
-            now = self.clock()
-            self._advance(now)
+            now = received_at(msg, self.clock)
+            self._advance(max(now, self._t))
             self.commands.append((now, pct))
             limit = 0
             if self.limit_high_pct is not None and pct > self.limit_high_pct:
@@ -115,6 +115,9 @@ class TractorEcuSimulator:
         return self
 
     def stop(self) -> None:
+        """Stop broadcasting and release the bus (idempotent)."""
+        if self._stop.is_set():
+            return
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()

@@ -1,0 +1,94 @@
+"""``subsoil run``: sim faster than real time, replay of its log, isobus on the virtual bus, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from subsoil.cli import main
+from subsoil.runlog import RunLogReader
+
+KEYS = {"cycles", "overruns", "jitter_p99_ms", "faults", "log"}
+
+
+def run_json(capsys, argv):
+    code = main(argv)
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    return json.loads(out.out)
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("run") / "sim.sqlite"
+    code = main(["run", "--fast", "--duration", "2", "--seed", "5", "--log", str(path), "--json"])
+    assert code == 0
+    return path
+
+
+def test_sim_fast_summary_and_log(sim_log, capsys):
+    with RunLogReader(sim_log) as r:
+        meta, n = r.meta, len(r)
+        events = [e["kind"] for e in r.events()]
+    assert n == 60  # 2 s at 30 Hz
+    md = meta["metadata"]
+    assert md["backend"] == "sim" and md["seed"] == 5 and md["rate_hz"] == 30.0
+    assert md["conversion"]["kind"] == "wheel"
+    assert meta["controller"] == {"type": "none"}
+    assert events[0] == "start" and events[-1] == "stop"
+
+
+def test_json_summary_keys(tmp_path, capsys):
+    obj = run_json(capsys, ["run", "--fast", "--duration", "1", "--seed", "2", "--log", str(tmp_path / "a.sqlite"),
+                            "--json"])
+    assert KEYS <= set(obj) and obj["cycles"] == 30 and obj["overruns"] == 0 and obj["faults"] == []
+    assert obj["log"] == str(tmp_path / "a.sqlite")
+
+
+def test_replay_of_a_sim_log_is_identical(sim_log, capsys):
+    obj = run_json(capsys, ["run", "--backend", "replay", "--replay", str(sim_log), "--log", "none", "--json"])
+    assert obj["cycles"] == 60
+    assert obj["replay"] == {"commands": 60, "identical": 60, "max_abs_difference_v": 0.0}
+
+
+def test_isobus_virtual_end_to_end(tmp_path, capsys):
+    log = tmp_path / "bus.sqlite"
+    obj = run_json(capsys, ["run", "--backend", "isobus", "--interface", "virtual", "--channel", f"cli-{id(log)}",
+                            "--duration", "1", "--log", str(log), "--json"])
+    assert obj["cycles"] + obj["skipped_slots"] == 30 and obj["faults"] == []  # a healthy bus: no fault at all
+    with RunLogReader(log) as r:
+        c = r.cycles()
+    assert set(c["mode"]) == {"auto"}
+    assert all(0 <= p <= 100 for p in c["hitch_status_pct"][5:])
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "--rate", "-1"], "subsoil run: error: --rate must be a positive number of Hz, got -1"),
+    (["run", "--backend", "replay"], "subsoil run: error: --backend replay needs --replay LOG"),
+    (["run", "--controller", "/nonexistent/ctrl.json", "--fast"],
+     "subsoil run: error: /nonexistent/ctrl.json: No such file or directory"),
+    (["run", "--backend", "isobus", "--interface", "socketcan"],
+     "subsoil run: error: a real tractor needs a sensor source (LVDT ADC) for the isobus backend, "
+     "which subsoil does not drive yet; use --interface virtual"),
+])
+def test_bad_input_is_one_line_exit_2(capsys, argv, message):
+    assert main(argv) == 2
+    assert capsys.readouterr().err.strip() == message
+
+
+def test_existing_log_is_refused(tmp_path, capsys):
+    path = tmp_path / "keep.sqlite"
+    path.write_text("survey")
+    assert main(["run", "--fast", "--duration", "1", "--seed", "1", "--log", str(path)]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"subsoil run: error: {path}: run log already exists (refusing to overwrite)")
+    assert path.read_text() == "survey"
+
+
+def test_bad_controller_json(tmp_path, capsys):
+    bad = tmp_path / "c.json"
+    bad.write_text("{not json")
+    assert main(["run", "--controller", str(bad), "--fast"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"subsoil run: error: {bad}: not valid JSON")

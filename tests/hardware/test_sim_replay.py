@@ -1,0 +1,107 @@
+"""The sim backend drives the twin through the loop; replaying its log reproduces the commands exactly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from subsoil.controllers.safety import SafetySupervisor
+from subsoil.hardware.loop import ControlLoop, VirtualClock
+from subsoil.hardware.replay import ReplayBackend
+from subsoil.hardware.settings import load_realtime
+from subsoil.hardware.sim import SimBackend
+from subsoil.errors import ConfigError, DataError
+from subsoil.machine import load_machine
+from subsoil.plant.field import load_field
+from subsoil.runlog import RunLogReader, RunLogWriter
+from subsoil.sim.twin import Twin
+
+RT = load_realtime()
+RATE = RT.loop.rate
+SP = RT.loop.setpoint_depth
+MACHINE = load_machine()
+
+
+class PI:
+    """A stateful test controller: any drift in its inputs would show in every later command."""
+
+    fs = RATE
+
+    def __init__(self, kp=30.0, ki=15.0):
+        self.kp, self.ki = kp, ki
+        self.reset()
+
+    def reset(self):
+        self.i = 0.0
+
+    def step(self, measurement, setpoint, dt, *, saturated=False):
+        e = float(measurement) - float(setpoint)
+        if not saturated:
+            self.i += self.ki * e * dt
+        return np.clip(5.0 + self.kp * e + self.i, 0.0, 10.0)
+
+
+def sim_run(tmp_path, seconds=6.0, seed=11, controller=None):
+    twin = Twin(MACHINE, load_field("field-a"), speed_m_s=RT.sim.speed, length_m=RT.sim.speed * (seconds + 0.1),
+                seed=seed, setpoint_depth_m=SP)
+    backend = SimBackend(twin, 1 / RATE)
+    conv = backend.conversion()
+    path = tmp_path / "sim.sqlite"
+    clock = VirtualClock()
+    seen = []
+    with RunLogWriter(path, meta={"rate_hz": RATE, "conversion": conv.spec}, commit_interval_s=0.2) as log:
+        loop = ControlLoop(backend, controller or PI(), conv, SafetySupervisor(RT.safety, hold_command_v=5.0),
+                           rate_hz=RATE, setpoint_m=SP, log=log, clock=clock, sleep=clock.sleep,
+                           on_cycle=lambda rec: seen.append(backend._readings))
+        stats = loop.run(duration_s=seconds)
+    return path, stats, seen
+
+
+def test_sim_loop_measures_depth_as_the_twin_does(tmp_path):
+    path, stats, seen = sim_run(tmp_path, seconds=3.0)
+    assert stats.cycles == 90 and stats.overruns == 0
+    with RunLogReader(path) as r:
+        c = r.cycles()
+    # every logged cycle is the twin at k / 30 s ...
+    np.testing.assert_allclose(c["t_s"], np.arange(90) / RATE, atol=1e-12)
+    assert np.all(np.isfinite(c["depth_true_m"])) and set(c["mode"]) == {"auto"}
+    # ... and the loop's depth is bit for bit the twin's own wheel depth (same calibration, geometry,
+    # sinkage). on_cycle runs after the write, so seen[k] holds the readings cycle k + 1 acted on.
+    twin_depth = np.array([float(r.depth_wheel_m[0]) for r in seen[:-1]])
+    np.testing.assert_array_equal(c["depth_measured_m"][1:], twin_depth)
+    np.testing.assert_array_equal(c["depth_true_m"][1:], [float(r.depth_true_m[0]) for r in seen[:-1]])
+
+
+def test_replaying_a_sim_log_reproduces_the_commands_exactly(tmp_path):
+    path, stats, _ = sim_run(tmp_path)
+    replay = ReplayBackend(path)
+    clock = VirtualClock()
+    loop = ControlLoop(replay, PI(), replay.conversion(), SafetySupervisor(RT.safety, hold_command_v=5.0),
+                       rate_hz=replay.rate_hz(), setpoint_m=replay.setpoint_m(), clock=clock, sleep=clock.sleep)
+    st = loop.run()  # to the end of the log
+    assert st.cycles == stats.cycles
+    logged = replay.logged_commands()
+    assert logged.std() > 0.05  # the controller was working, not holding a constant
+    np.testing.assert_array_equal(np.array(replay.commands, float), logged)  # bit for bit
+
+
+def test_replay_with_another_controller_differs(tmp_path):
+    path, _, _ = sim_run(tmp_path, seconds=2.0)
+    replay = ReplayBackend(path)
+    clock = VirtualClock()
+    ControlLoop(replay, PI(kp=60.0), replay.conversion(), SafetySupervisor(RT.safety, hold_command_v=5.0),
+                rate_hz=RATE, setpoint_m=SP, clock=clock, sleep=clock.sleep).run()
+    assert not np.array_equal(np.array(replay.commands, float), replay.logged_commands())
+
+
+def test_replay_refuses_a_log_without_conversion(tmp_path):
+    with RunLogWriter(tmp_path / "bare.sqlite", commit_interval_s=0.2) as log:
+        log.cycle(t_s=0.0, mode="auto", lvdt_v=4.0)
+    with pytest.raises(DataError, match="does not record its depth conversion"):
+        ReplayBackend(tmp_path / "bare.sqlite").conversion()
+
+
+def test_sim_rate_must_divide_the_plant_rate():
+    twin = Twin(MACHINE, load_field("field-a"), speed_m_s=0.5, length_m=2.0, seed=1)
+    with pytest.raises(ConfigError, match="not a whole number of the twin's"):
+        SimBackend(twin, 1 / 7.0)

@@ -48,6 +48,7 @@ class KrigingParams:
     variogram_bins: int = param("1", gt=2, doc="lag classes of the empirical variogram")
     variogram_max_lag_fraction: float = param("1", gt=0, le=1, doc="largest lag / diagonal of the survey")
     variogram_sample: int = param("1", gt=10, doc="points subsampled for the empirical variogram")
+    min_nugget_fraction: float = param("1", ge=0, lt=1, doc="least nugget / total sill of a fitted model")
     idw_min_points: int = param("1", gt=0, doc="below this many samples use IDW (with a warning)")
     idw_power: float = param("1", gt=0, doc="inverse-distance exponent")
     max_extrapolation: float = param("m", gt=0, doc="nodes farther than this from every sample are left empty")
@@ -89,6 +90,12 @@ def fit_variogram(x_m, y_m, values, params: KrigingParams, *, seed: int = 0) -> 
         try:
             model.len_scale_bounds = [diag / 1000, 2 * diag]  # keep the fit away from degenerate ranges
             _, _, r2 = model.fit_variogram(center, gamma, nugget=True, return_r2=True)
+            floor = params.min_nugget_fraction * (model.var + model.nugget)
+            if model.nugget < floor:
+                # a zero nugget on dense track data makes the kriging systems singular (Gaussian model
+                # above all); sensor data always has some: hold it at the floor and refit the rest
+                model.nugget = floor
+                _, _, r2 = model.fit_variogram(center, gamma, nugget=False, return_r2=True)
         except (RuntimeError, ValueError):  # curve_fit did not converge for this candidate
             continue
         if np.isfinite(r2) and (best is None or r2 > best.r2):

@@ -139,7 +139,7 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
         res = mapping.processing.resolution if resolution_m is None else resolution_m
         grid = krige_grid(px, py, true_at, res, mapping.kriging, bounds=bounds)
         rmse["noise_free"] = map_rmse(grid, truth, origin)
-        points["noise_free"] = int(px.size)
+        points["noise_free"] = len(samples_c)
     return FieldResult(seed, rmse, points, outputs, warnings)
 
 

@@ -1,0 +1,87 @@
+"""``subsoil map LOG``: bulk-density map at a fixed depth from a run log or a CSV log."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..compaction.mapping import make_map
+from ..compaction.model import DraughtModel, load_draught_model
+from ..compaction.settings import load_mapping_settings
+from ..errors import DataError
+from ._common import add_json, emit, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("map", help="bulk-density map (GeoPackage, GeoTIFF, PNG, CSV) from a compaction log")
+    p.add_argument("log", metavar="LOG", help="subsoil run log (.sqlite) or CSV log (columns in the README)")
+    p.add_argument("--reference-depth", type=float, default=None, metavar="M",
+                   help="map depth in metres (default from the mapping preset, 0.15)")
+    p.add_argument("--resolution", type=float, default=None, metavar="M", help="cell size in metres (default 1)")
+    p.add_argument("--out", default=None, metavar="DIR", help="output directory (default LOG-map next to the log)")
+    p.add_argument("--model", default=None, metavar="FILE",
+                   help="draught model: TOML preset or calibration JSON (default: illustrative coefficients)")
+    p.add_argument("--settings", default="mapping", metavar="NAME|FILE", help="mapping preset (gates, kriging)")
+    p.add_argument("--depth-offset", type=float, default=None, metavar="M",
+                   help="sinkage correction subtracted from the measured depth (default: from the log's "
+                        "depth checks, else the preset)")
+    p.add_argument("--ignore-depth", action="store_true",
+                   help="assume the set depth instead of the measured one (to see what depth costs)")
+    add_json(p)
+    p.set_defaults(func=run)
+
+
+def load_model_arg(path: str | None) -> DraughtModel:
+    """The draught model named on the command line: None -> illustrative; .json -> calibration; else TOML."""
+    if path is None:
+        return load_draught_model()
+    if str(path).endswith(".json"):
+        try:
+            obj = json.loads(Path(path).read_text())
+        except json.JSONDecodeError as exc:
+            raise DataError(f"{path}: not valid JSON ({exc.msg})") from None
+        return DraughtModel.from_dict(obj.get("model", obj) if isinstance(obj, dict) else obj)
+    return load_draught_model(path)
+
+
+def _text(summary: dict) -> str:
+    c = summary["counts"]
+    m = summary["model"]
+    g = summary["grid"]
+    lines = [
+        f"map of {summary['points']} samples ({c.get('windows', 0)} windows) at "
+        f"{summary['reference_depth_m'] * 100:.0f} cm, {summary['crs']}, {summary['method']}",
+        f"draught model: {'ILLUSTRATIVE coefficients (not calibrated)' if m['illustrative'] else m['source']}",
+        f"depth: {summary['depth_source']}, sinkage correction {summary['depth_offset_m'] * 1000:.1f} mm "
+        f"({c.get('depth_checks', 0)} depth checks)",
+        f"cycles {c['cycles']}: gnss gap {c['gnss_gap']}, NaN {c['nan_values']}, hdop {c['hdop']}, "
+        f"speed gate {c['speed_gate']}, depth gate {c['depth_gate']}, trimmed {c['trimmed']}",
+    ]
+    if summary["variogram"]:
+        v = summary["variogram"]
+        lines.append(f"variogram: {v['model']}, sill {v['sill']:.4g}, nugget {v['nugget']:.3g} (Mg m^-3)^2, "
+                     f"range {v['len_scale_m']:.1f} m, R^2 {v['r2']:.2f}")
+    if g["bulk_density_mean"] is not None:
+        lines.append(f"grid {g['nx']} x {g['ny']} at {g['resolution_m']:g} m: bulk density "
+                     f"{g['bulk_density_min']:.3f}..{g['bulk_density_max']:.3f}, mean {g['bulk_density_mean']:.3f} Mg m^-3")
+    lines += [f"{kind:8s} {path}" for kind, path in summary["outputs"].items()]
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    log = Path(args.log)
+    if args.resolution is not None and not args.resolution > 0:
+        raise DataError(f"--resolution must be > 0 m, got {args.resolution:g}")
+    if args.reference_depth is not None and not args.reference_depth > 0:
+        raise DataError(f"--reference-depth must be > 0 m, got {args.reference_depth:g}")
+    model = load_model_arg(args.model)
+    settings = load_mapping_settings(args.settings)
+    out = Path(args.out) if args.out else log.with_name(f"{log.stem}-map")
+    result = make_map(log, model, settings, out_dir=out, reference_depth_m=args.reference_depth,
+                      resolution_m=args.resolution, depth_source="setpoint" if args.ignore_depth else "measured",
+                      depth_offset_m=args.depth_offset)
+    summary = result.summary()
+    for w in summary["warnings"]:
+        progress(args, f"subsoil map: warning: {w}")
+    emit(args, summary, _text(summary))
+    return 0

@@ -1,0 +1,121 @@
+"""``subsoil survey``: the compaction survey on the twin, its run log and maps, and the map errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from ..compaction.settings import load_mapping_settings
+from ..compaction.study import CASES, run_study, summarise
+from ..compaction.survey import line_positions, load_survey_settings
+from ..errors import DataError
+from ._common import add_json, emit, progress
+from .map import load_model_arg
+
+
+def register(sub) -> None:
+    p = sub.add_parser("survey", help="simulate a compaction survey on the twin and map it against the truth")
+    p.add_argument("--controller", default=None, metavar="FILE|none",
+                   help="controller JSON (from 'subsoil design') or 'none' (default: none; with --compare "
+                        "a PIDF designed on the preset's hitch model)")
+    p.add_argument("--lines", type=int, default=None, metavar="N", help="survey lines (default 10)")
+    p.add_argument("--spacing", type=float, default=None, metavar="M", help="line spacing in metres (default 6)")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed of fields and noise (default 0)")
+    p.add_argument("--fields", type=int, default=1, metavar="K", help="random fields to survey (default 1)")
+    p.add_argument("--out", default="survey-out", metavar="DIR", help="output directory (default survey-out)")
+    p.add_argument("--compare", action="store_true",
+                   help="run (a) no control, depth ignored, (b) no control, depth used, (c) control")
+    p.add_argument("--resolution", type=float, default=None, metavar="M", help="map cell size (default 1 m)")
+    p.add_argument("--model", default=None, metavar="FILE", help="draught model used for the maps")
+    p.add_argument("--settings", default="survey", metavar="NAME|FILE", help="survey preset")
+    p.add_argument("--mapping", default="mapping", metavar="NAME|FILE", help="mapping preset")
+    add_json(p)
+    p.set_defaults(func=run)
+
+
+def _controller(arg, compare: bool, machine_preset: str):
+    """(run-time controller, controller JSON) from the --controller argument."""
+    from ..controllers.factory import from_json  # noqa: PLC0415
+
+    if arg is None and compare:
+        from ..design.controller_json import design_controller  # noqa: PLC0415
+        from ..machine import load_machine  # noqa: PLC0415
+
+        obj = design_controller(load_machine(machine_preset).hitch_model().tool_height_tf(), "pidf")
+        return from_json(obj, "default PIDF"), obj
+    if arg is None or arg == "none":
+        if compare:
+            raise DataError("--compare needs a controller for case (c): give --controller FILE or leave it out")
+        return None, None
+    path = Path(arg)
+    try:
+        obj = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}: not valid JSON ({exc.msg})") from None
+    return from_json(obj, str(path)), obj
+
+
+def _text(obj: dict) -> str:
+    s = obj["survey"]
+    lines = [f"survey: {s['lines']} lines x {s['length_m']:g} m at {s['spacing_m']:g} m spacing, "
+             f"{obj['fields']} field(s), seed {obj['seed']}, controller {obj['controller']}",
+             f"draught model: {obj['model']}",
+             f"{'case':<16} {'map RMSE [Mg m^-3]':>19} {'samples':>8}"]
+    for case in CASES:
+        r = obj["rmse"][case]
+        if r is not None:
+            lines.append(f"{case:<16} {r:>19.4f} {obj['points'][case]:>8}")
+    if obj.get("ordered_fraction") is not None:
+        lines.append(f"(c) < (b) < (a) in {obj['ordered_fraction'] * 100:.0f} % of fields")
+    for case, paths in obj["outputs"].items():
+        lines += [f"{case}: {paths}"] if isinstance(paths, str) else [f"{case}: {p}" for p in paths.values()]
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    s = load_survey_settings(args.settings)
+    sv = s.survey
+    if args.lines is not None:
+        if args.lines < 1:
+            raise DataError(f"--lines must be >= 1, got {args.lines}")
+        sv = dataclasses.replace(sv, lines=args.lines)
+    if args.spacing is not None:
+        if not args.spacing > 0:
+            raise DataError(f"--spacing must be > 0 m, got {args.spacing:g}")
+        sv = dataclasses.replace(sv, line_spacing=args.spacing)
+    if args.fields < 1:
+        raise DataError(f"--fields must be >= 1, got {args.fields}")
+    line_positions(sv)  # the lines must fit the field: fail before driving anything
+    s = dataclasses.replace(s, survey=sv)
+    mapping = load_mapping_settings(args.mapping)
+    model = load_model_arg(args.model)
+    controller, cj = _controller(args.controller, args.compare, sv.machine_preset)
+    if args.compare:
+        cases = CASES
+    elif controller is None:
+        cases = ("depth_ignored", "depth_corrected")
+    else:
+        cases = ("controlled", "noise_free")
+    results = run_study(s, mapping, model, seed=args.seed, fields=args.fields, controller=controller,
+                        controller_json=cj, cases=cases, resolution_m=args.resolution, out_dir=args.out,
+                        progress=lambda m: progress(args, m))
+    summary = summarise(results)
+    for w in results[0].warnings:
+        progress(args, f"subsoil survey: warning: {w}")
+    obj = {
+        "rmse": {c: (summary[c]["mean"] if summary[c] else None) for c in CASES},
+        "rmse_per_field": [r.rmse for r in results],
+        "points": results[0].points,
+        "ordered_fraction": summary["ordered_fraction"] if args.compare else None,
+        "outputs": results[0].outputs,
+        "fields": args.fields, "seed": args.seed,
+        "controller": cj["type"] if cj else "none",
+        "model": model.describe(),
+        "illustrative": model.illustrative,
+        "survey": {"lines": sv.lines, "spacing_m": sv.line_spacing, "length_m": sv.field_length,
+                   "width_m": sv.field_width, "speed_m_s": sv.speed, "setpoint_depth_m": sv.setpoint_depth},
+        "units": {"rmse": "Mg m^-3"},
+    }
+    emit(args, obj, _text(obj))
+    return 0

@@ -111,7 +111,7 @@ def design_controller(plant_tf, kind: str, *, settling_time_s: float = 0.78, ove
         d = design(g, "p", specs, zeta_p=z, defaults=dd)
     else:
         specs = Specs(settling_time_s, overshoot_pct, zeta)
-        d = design(g, kind, specs, filter_time_s=filter_time_s, defaults=dd)
+        d = design(g, kind, specs, filter_time_s=filter_time_s, defaults=dd, nyquist_hz=fs / 2.0)
     return to_controller_json(d, g, fs=fs, method=method, limits=lim, v_nominal=vn,
                               derivative_on=derivative_on, anti_windup=anti_windup, dt_rtol=dd.runtime.dt_rtol)
 
@@ -149,4 +149,8 @@ def to_controller_json(d: Design, g, *, fs: float, method: str, limits: dict, v_
     }
     if d.gains is not None:
         obj["gains"] = d.gains.as_dict()
+    for key, words in (("predicted_discrete", f"the discrete loop at {fs:g} Hz"),
+                       ("predicted_delay", "the discrete loop with one sample of delay")):
+        if not obj[key]["stable"]:
+            obj["notes"].append(f"{words} is unstable: raise fs or relax the specs")
     return obj

@@ -299,13 +299,18 @@ def filter_poles(dd: DesignDefaults) -> list[float]:
 
 
 def design_pidf(plant, specs: Specs, *, filter_time_s: float | None = None,
-                defaults: DesignDefaults | None = None) -> Design:
+                defaults: DesignDefaults | None = None, nyquist_hz: float | None = None) -> Design:
     """PID with first-order filtered D. ``filter_time_s`` fixes the filter; by default the lowest
-    corner at or above the sensor bandwidth that meets the specs is used (module docstring)."""
+    corner at or above the sensor bandwidth (and below ``nyquist_hz`` if given) that meets the
+    specs is used (module docstring)."""
     g = check_plant(plant)
     dd = defaults or load_design_defaults()
     if filter_time_s is None:
         filters = filter_poles(dd)
+        if nyquist_hz is not None:
+            filters = [pf for pf in filters if pf < 2.0 * math.pi * nyquist_hz]
+        if not filters:
+            raise SpecError("specs not reachable with pidf: the sensor bandwidth is above the Nyquist frequency")
     else:
         if not (math.isfinite(filter_time_s) and filter_time_s > 0):
             raise SpecError(f"specs not reachable with pidf: filter time must be > 0 s, got {filter_time_s:g}")
@@ -314,7 +319,7 @@ def design_pidf(plant, specs: Specs, *, filter_time_s: float | None = None,
 
 
 def design(plant, kind: str, specs: Specs, *, zeta_p: float | None = None, filter_time_s: float | None = None,
-           defaults: DesignDefaults | None = None) -> Design:
+           defaults: DesignDefaults | None = None, nyquist_hz: float | None = None) -> Design:
     """Dispatch on ``kind`` (one of :data:`KINDS`)."""
     dd = defaults or load_design_defaults()
     if kind == "p":
@@ -324,5 +329,5 @@ def design(plant, kind: str, specs: Specs, *, zeta_p: float | None = None, filte
     if kind == "pid":
         return design_pid(plant, specs, defaults=dd)
     if kind == "pidf":
-        return design_pidf(plant, specs, filter_time_s=filter_time_s, defaults=dd)
+        return design_pidf(plant, specs, filter_time_s=filter_time_s, defaults=dd, nyquist_hz=nyquist_hz)
     raise SpecError(f"controller type must be one of {', '.join(KINDS)}, got {kind!r}")

@@ -107,7 +107,9 @@ def screen_step(num, den, horizon_s: float, *, threshold: float = 0.02, points: 
     yf = float(np.real(-np.sum(w)))
     if not yf > 0:
         return None
-    y = np.real(np.exp(np.outer(t, p)) @ w) + yf
+    pt = np.outer(t, p)
+    pt.real = np.maximum(pt.real, -60.0)  # exp(-60) ~ 1e-26 is 0 here; avoids slow denormal arithmetic
+    y = np.real(np.exp(pt) * w).sum(axis=1) + yf  # elementwise: no BLAS call (thread start-up costs more)
     overshoot = max(0.0, 100.0 * (np.max(y) - yf) / yf)
     outside = np.flatnonzero(np.abs(y - yf) > threshold * yf)
     if not outside.size:

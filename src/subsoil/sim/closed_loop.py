@@ -40,20 +40,21 @@ class PassResult:
     bulk_density: np.ndarray
     hitch_position_v: np.ndarray
 
-    def field(self, i: int) -> "PassResult":
-        """The record of field ``i`` alone (batch of one)."""
-        return PassResult(**{k: (v[i:i + 1] if isinstance(v, np.ndarray) and v.ndim == 2 else v)
+    def rows(self, index: slice) -> "PassResult":
+        """The records of the fields ``index`` (a slice of the batch)."""
+        return PassResult(**{k: (v[index] if isinstance(v, np.ndarray) and v.ndim == 2 else v)
                              for k, v in vars(self).items()})
 
 
 def run_pass(machine: Machine, field: FieldParams, controller: Controller | None, *, speed_m_s: float,
              length_m: float, batch: int = 1, seed: int | None = None, setpoint_depth_m: float | None = None,
              sensor: str = "wheel", output_rate_hz: float | None = None, settings: SimSettings | None = None,
-             rng: np.random.Generator | None = None, progress=None) -> PassResult:
+             rng: np.random.Generator | None = None, generators: list | None = None,
+             progress=None) -> PassResult:
     """Drive ``batch`` random realisations of ``field`` for ``length_m`` at ``speed_m_s``.
 
     ``controller`` None holds the nominal command (no depth control). ``seed`` (or, instead, ``rng``
-    to draw a seed from) fixes the fields and noise. ``output_rate_hz`` must divide the control rate
+    to draw a seed from, or one generator per field in ``generators``) fixes the fields and noise. ``output_rate_hz`` must divide the control rate
     (default: record every control sample). ``progress(fraction)`` is called now and then.
     """
     settings = settings or load_sim_settings()
@@ -65,7 +66,7 @@ def run_pass(machine: Machine, field: FieldParams, controller: Controller | None
         seed = int(rng.integers(2**63))
     depth_set = settings.setpoint_depth if setpoint_depth_m is None else float(setpoint_depth_m)
     twin = Twin(machine, field, speed_m_s=speed_m_s, length_m=length_m, batch=batch, seed=seed,
-                settings=settings, setpoint_depth_m=depth_set)
+                settings=settings, setpoint_depth_m=depth_set, generators=generators)
     fs = settings.control_rate
     decim = 1 if output_rate_hz is None else round(fs / output_rate_hz)
     if decim < 1 or abs(fs / decim - (output_rate_hz or fs)) > 1e-9:

@@ -9,11 +9,13 @@ import numpy as np
 from ..controllers.base import Controller
 from ..machine import Machine
 from ..plant.field import FieldParams
+from .bank import ControllerBank
 from .closed_loop import PassResult, run_pass
+from .rng import field_generators
 from .metrics import METRIC_NAMES, DepthMetrics, depth_metrics, split_tail_s, summarise
 from .settings import SimSettings, load_sim_settings
 
-__all__ = ["TrialResult", "run_trial", "fresh_seed"]
+__all__ = ["TrialResult", "run_trial", "run_trials", "fresh_seed"]
 
 
 def fresh_seed() -> int:
@@ -36,18 +38,39 @@ class TrialResult:
                        "measured": summarise(getattr(self.measured, name))} for name in METRIC_NAMES}
 
 
-def run_trial(machine: Machine, field: FieldParams, controller: Controller | None, *, speed_m_s: float,
-              length_m: float, runs: int | None = None, seed: int | None = None, sensor: str = "wheel",
-              settings: SimSettings | None = None, progress=None) -> TrialResult:
-    """``runs`` random fields (default from settings) driven at once; metrics after the settling time."""
+def run_trials(machine: Machine, field: FieldParams, controllers: dict[str, Controller | None], *,
+               speed_m_s: float, length_m: float, runs: int | None = None, seed: int | None = None,
+               sensor: str = "wheel", settings: SimSettings | None = None, progress=None) -> dict[str, TrialResult]:
+    """Every controller of ``controllers`` (label -> controller, None for no control) over the same
+    ``runs`` random fields, in one batch; metrics after the settling time."""
     settings = settings or load_sim_settings()
     runs = settings.runs if runs is None else runs
     seed = fresh_seed() if seed is None else seed
+    labels = list(controllers)
+    bank = ControllerBank([controllers[k] for k in labels], runs, machine.hitch.v_nominal, settings.control_rate)
+    # Fresh copies of the same per-field streams for every controller: identical fields and noise.
+    generators = [g for _ in labels for g in field_generators(seed, runs)]
     # Drive on past the scored length so the band split's end transient falls off the record.
     tail_s = split_tail_s(settings.band_split)
-    res = run_pass(machine, field, controller, speed_m_s=speed_m_s, length_m=length_m + tail_s * speed_m_s,
-                   batch=runs, seed=seed, sensor=sensor, settings=settings, progress=progress)
-    score = lambda d: depth_metrics(d, res.fs, skip_s=settings.settle_time, f_split=settings.band_split,  # noqa: E731
-                                    order=settings.band_split_order, tail_s=tail_s)
-    return TrialResult(seed=seed, speed_m_s=speed_m_s, length_m=length_m, passes=res,
-                       true=score(res.depth_true_m), measured=score(res.depth_measured_m))
+    res = run_pass(machine, field, bank, speed_m_s=speed_m_s, length_m=length_m + tail_s * speed_m_s,
+                   batch=runs * len(labels), seed=seed, generators=generators, sensor=sensor,
+                   settings=settings, progress=progress)
+
+    def score(d):
+        return depth_metrics(d, res.fs, skip_s=settings.settle_time, f_split=settings.band_split,
+                             order=settings.band_split_order, tail_s=tail_s)
+
+    out = {}
+    for i, label in enumerate(labels):
+        part = res.rows(bank.slice(i))
+        out[label] = TrialResult(seed=seed, speed_m_s=speed_m_s, length_m=length_m, passes=part,
+                                 true=score(part.depth_true_m), measured=score(part.depth_measured_m))
+    return out
+
+
+def run_trial(machine: Machine, field: FieldParams, controller: Controller | None, *, speed_m_s: float,
+              length_m: float, runs: int | None = None, seed: int | None = None, sensor: str = "wheel",
+              settings: SimSettings | None = None, progress=None) -> TrialResult:
+    """One controller (None: no control) over ``runs`` random fields; see :func:`run_trials`."""
+    return run_trials(machine, field, {"controller": controller}, speed_m_s=speed_m_s, length_m=length_m,
+                      runs=runs, seed=seed, sensor=sensor, settings=settings, progress=progress)["controller"]

@@ -52,11 +52,26 @@ def test_replay_of_a_sim_log_is_identical(sim_log, capsys):
     assert obj["replay"] == {"commands": 60, "identical": 60, "max_abs_difference_v": 0.0}
 
 
+def test_replay_of_a_pidf_run_is_identical_and_another_controller_is_not(tmp_path, capsys):
+    log = tmp_path / "pidf.sqlite"
+    run_json(capsys, ["run", "--controller", "pidf", "--fast", "--duration", "4", "--seed", "8", "--log", str(log),
+                      "--json"])
+    with RunLogReader(log) as r:
+        assert r.meta["controller"]["type"] == "pidf"
+        assert r.cycles(["command_v"])["command_v"].std() > 0.05  # the PIDF was acting
+    same = run_json(capsys, ["run", "--backend", "replay", "--replay", str(log), "--log", "none", "--json"])
+    assert same["replay"]["identical"] == same["replay"]["commands"] == 120
+    other = run_json(capsys, ["run", "--backend", "replay", "--replay", str(log), "--controller", "p", "--log", "none",
+                              "--json"])
+    assert other["replay"]["identical"] < 120
+
+
 def test_isobus_virtual_end_to_end(tmp_path, capsys):
     log = tmp_path / "bus.sqlite"
     obj = run_json(capsys, ["run", "--backend", "isobus", "--interface", "virtual", "--channel", f"cli-{id(log)}",
                             "--duration", "1", "--log", str(log), "--json"])
-    assert obj["cycles"] + obj["skipped_slots"] == 30 and obj["faults"] == []  # a healthy bus: no fault at all
+    assert obj["cycles"] + obj["skipped_slots"] == 30
+    assert obj["faults"] == [], obj["faults"]  # a healthy bus: no fault at all
     with RunLogReader(log) as r:
         c = r.cycles()
     assert set(c["mode"]) == {"auto"}

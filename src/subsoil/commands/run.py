@@ -30,8 +30,9 @@ INTERFACES = ("virtual", "socketcan")
 def register(sub) -> None:
     p = sub.add_parser("run", help="run a depth controller in real time (sim, ISOBUS or replay backend)")
     p.add_argument("--backend", choices=BACKENDS, default="sim", help="machine to drive (default sim)")
-    p.add_argument("--controller", default=None, metavar="FILE|none",
-                   help="controller JSON, or 'none' to hold the nominal set point (replay: default the log's own)")
+    p.add_argument("--controller", default=None, metavar="none|p|lead|pid|pidf|FILE.json",
+                   help="controller JSON from 'subsoil design', a type designed now with the paper's specs, or "
+                        "'none' to hold the nominal set point (default none; replay: the log's own)")
     p.add_argument("--interface", choices=INTERFACES, default="virtual",
                    help="python-can interface of the isobus backend (default virtual: a simulated tractor ECU)")
     p.add_argument("--channel", default=None, metavar="NAME", help="CAN channel (default: 'subsoil' virtual, can0)")
@@ -54,11 +55,17 @@ def register(sub) -> None:
 
 
 # --- building the pieces ---------------------------------------------------------------------------
-def _controller_json(arg: str | None, fallback: dict | None) -> dict | None:
+def _controller_json(arg: str | None, fallback: dict | None, machine=None) -> dict | None:
     if arg is None:
         return fallback
     if arg == "none":
         return {"type": "none"}
+    from ._controllers import DESIGN_TYPES, design_for_machine  # noqa: PLC0415
+
+    if arg in DESIGN_TYPES:  # designed now on the machine's reduced model with the paper's specs
+        from ..sim.settings import load_sim_settings  # noqa: PLC0415
+
+        return design_for_machine(arg, machine, load_sim_settings())
     path = Path(arg)
     try:
         obj = json.loads(path.read_text())
@@ -145,14 +152,14 @@ def _run(args, stack: contextlib.ExitStack) -> int:
         from ..hardware.replay import ReplayBackend  # noqa: PLC0415
 
         backend = ReplayBackend(args.replay)
-        ctrl_obj = _controller_json(args.controller, backend.meta.get("controller"))
+        ctrl_obj = _controller_json(args.controller, backend.meta.get("controller"), machine)
         rate = args.rate or backend.rate_hz()
         setpoint = args.setpoint or backend.setpoint_m()
         conversion = backend.conversion()
         virtual_clock = VirtualClock()
         meta_extra["replay_of"] = str(args.replay)
     else:
-        ctrl_obj = _controller_json(args.controller or "none", None)
+        ctrl_obj = _controller_json(args.controller or "none", None, machine)
         rate = args.rate or (ctrl_obj.get("fs") if ctrl_obj and ctrl_obj.get("fs") else rt.loop.rate)
         setpoint = args.setpoint or rt.loop.setpoint_depth
         duration = args.duration or 60.0

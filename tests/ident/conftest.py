@@ -18,8 +18,13 @@ def settings():
     return load_settings()
 
 
-def small(settings, *, n=512, kind="full", plant="hitch", periods=8, **experiment):
-    """The shipped settings with a short period (17 s at 30 Hz) and optionally another plant/noise."""
-    exc = dataclasses.replace(settings.excitation, samples_per_period=n, kind=kind)
-    ex = dataclasses.replace(settings.experiment, plant=plant, periods=periods, **experiment)
-    return dataclasses.replace(settings, excitation=exc, experiment=ex)
+@pytest.fixture(scope="session")
+def small(settings):
+    """Factory: the shipped settings with a short period (17 s at 30 Hz), another plant or noise."""
+
+    def make(*, n=512, kind="full", plant="hitch", periods=8, **experiment):
+        exc = dataclasses.replace(settings.excitation, samples_per_period=n, kind=kind)
+        ex = dataclasses.replace(settings.experiment, plant=plant, periods=periods, **experiment)
+        return dataclasses.replace(settings, excitation=exc, experiment=ex)
+
+    return make

@@ -1,5 +1,7 @@
 """Multisine excitation: line sets, synthesis, Schroeder phases, crest-factor optimisation."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -95,5 +97,5 @@ def test_signal_scaling_and_spectrum():
 def test_bad_specs(args, msg):
     kw = dict(f_min=0.05, f_max=1.1)
     kw.update(args)
-    with pytest.raises(SpecError, match="^" + msg.replace("(", r"\(").replace(")", r"\)") + "$"):
+    with pytest.raises(SpecError, match="^" + re.escape(msg) + "$"):
         design_multisine(FS, 512, kw.pop("f_min"), kw.pop("f_max"), **kw)

@@ -30,8 +30,10 @@ analytic Jacobian on
   (co)variances from the periods ("sample ML").
 
 **Uncertainty.** For ML the complex residuals have unit variance, real and imaginary part 1/2 each,
-so ``Cov = 1/2 (J^T J)^-1`` of the stacked real Jacobian, times ``(P-2)/(P-3)`` for variances that
-were estimated from ``P`` periods (sample ML). For NLS the sandwich ``(J^T J)^-1 J^T S J (J^T J)^-1``
+so ``Cov = 1/2 (J^T J)^-1`` of the stacked real Jacobian, times ``(P-1)/(P-3)`` for variances that
+were estimated from ``P`` periods: the weights ``1/var`` are ``(P-1)/(P-2)`` too large on average, and
+sample ML is ``(P-2)/(P-3)`` more variable than ML with known variances (Pintelon & Schoukens). With
+``P <= 3`` the ML standard deviations are not defined (NaN, null in JSON). For NLS the sandwich ``(J^T J)^-1 J^T S J (J^T J)^-1``
 with ``S`` the FRF noise. Poles, zeros and DC gain get their standard deviations by linearisation.
 
 **Validation.** At the ML optimum ``2 V`` is close to chi-square with ``2F - n_theta`` degrees of
@@ -296,8 +298,9 @@ def fit_frf(
     H = hold_factor(omega, frf.fs, hold)
     if integrator:
         H = H / (1j * omega)
-    noisy = np.any(frf.var_G > 0)
-    if cost == "ml" and not (np.any(frf.var_Y > 0) or np.any(frf.var_U > 0)):
+    # period-to-period scatter at round-off level (1e-9 of |G|) is not noise: it cannot weight a cost
+    noisy = bool(np.any(np.sqrt(frf.var_G) > 1e-9 * np.abs(frf.G)))
+    if cost == "ml" and not noisy:
         raise DataError("the data carry no noise between periods, so the ML cost has no weights; use --cost nls")
     pr = _Problem(x=1j * omega / w_s, H=H, G=frf.G, var_G=frf.var_G, U=frf.U, Y=frf.Y, var_U=frf.var_U,
                   var_Y=frf.var_Y, cov_YU=frf.cov_YU, nb=nb, na=na, delay=delay)
@@ -320,8 +323,10 @@ def fit_frf(
 
     JtJ_inv = np.linalg.pinv(J.T @ J)
     if cost == "ml":
-        cov_s = 0.5 * JtJ_inv * ((P - 2) / (P - 3) if P > 3 else 1.0)
-        factor = (P - 1) / (P - 2) if P > 2 else 1.0
+        # J was built with estimated variances, whose inverses are (P-1)/(P-2) too large on average,
+        # and the sample-ML estimate itself is (P-2)/(P-3) more variable than true ML: (P-1)/(P-3)
+        cov_s = 0.5 * JtJ_inv * (P - 1) / (P - 3) if P > 3 else np.full_like(JtJ_inv, np.nan)
+        factor = (P - 1) / (P - 2) if P > 2 else np.nan  # E[1/var] is infinite for 2 periods
         expected = (F - n_theta / 2) * factor
         half_width = 2 * np.sqrt((2 * F - n_theta) / 2) * factor
         e = (r[:F] + 1j * r[F:])
@@ -332,7 +337,7 @@ def fit_frf(
         half_width = 2 * float(np.sqrt(np.sum(frf.var_G**2)))
         sd = np.sqrt(frf.var_G)
         e = (r[:F] + 1j * r[F:]) / np.where(sd > 0, sd, 1.0)
-    band = (max(expected - half_width, 0.0), expected + half_width)
+    band = (max(expected - half_width, 0.0), expected + half_width) if np.isfinite(expected) else (np.nan, np.nan)
 
     d = _unscale_map(nb, na, delay, w_s)
     theta = th * d

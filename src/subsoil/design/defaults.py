@@ -28,6 +28,7 @@ class AcceptanceDefaults:
     settling_time_rel: float = param("1", ge=0)
     overshoot_abs: float = param("%", ge=0)
     design_point_rel: float = param("1", ge=0, lt=0.5)
+    slow_mode_amplitude: float = param("1", gt=0, le=1)
 
 
 @dataclass(frozen=True)

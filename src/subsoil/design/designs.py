@@ -40,7 +40,7 @@ from ..errors import ModelError, SpecError
 from .defaults import DesignDefaults, load_design_defaults
 from .rootlocus import damping_crossing, pole_for_angle, zero_for_angle
 from .specs import Specs
-from .verify import closed_loop, screen_step, step_metrics
+from .verify import closed_loop, screen_step, slow_mode_amplitude, step_metrics
 
 __all__ = ["Design", "design_p", "design_lead", "design_pid", "design_pidf", "design", "KINDS", "check_plant"]
 
@@ -166,10 +166,15 @@ def _place(ng, dg, s_d: complex, zeros, poles, unknown: str) -> tuple[float, flo
     return x, 1.0 / abs(l1)
 
 
-def _evaluate(ng, dg, cand: _Candidate, horizon: float):
+def _evaluate(ng, dg, cand: _Candidate, horizon: float, s_d: complex):
+    """(settling time, overshoot, slow-mode amplitude) estimate of the candidate's closed loop."""
     nc, dc = cand.polys()
     nl, dl = np.polymul(ng, nc), np.polymul(dg, dc)
-    return screen_step(nl, np.polyadd(dl, nl), horizon)
+    den = np.polyadd(dl, nl)
+    screened = screen_step(nl, den, horizon)
+    if screened is None:
+        return None
+    return (*screened, slow_mode_amplitude(nl, den, s_d))
 
 
 def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float | None,
@@ -195,11 +200,14 @@ def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float |
                 if isinstance(cand, str):
                     reasons.add(cand)
                     continue
-                screened = _evaluate(ng, dg, cand, ts_max)
+                screened = _evaluate(ng, dg, cand, ts_max, s_d)
                 if screened is None:
                     reasons.add("the closed loop is unstable or degenerate")
                     continue
-                ts, os_ = screened
+                ts, os_, slow = screened
+                if slow > acc.slow_mode_amplitude:
+                    reasons.add("the designed poles do not dominate (a slower pole is not cancelled)")
+                    continue
                 slack = min(1.0 - ts / ts_max, 1.0 - os_ / os_max)
                 if i == 0 and first is not None and scale == 1.0 and pf == filters[0]:
                     word = "meets" if slack >= 0 else "misses"
@@ -220,7 +228,8 @@ def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float |
                     return _with_notes(d, notes)
     if best_fail is not None:
         (ts, os_), where = best_fail[1], best_fail[2]
-        reason = f"best candidate gives Ts {ts:.3f} s and overshoot {os_:.1f} % (limits {ts_max:.3g} s, {os_max:.3g} %)"
+        reason = (f"best candidate with dominant design poles gives Ts {ts:.3f} s and overshoot {os_:.1f} % "
+                  f"(limits {ts_max:.3g} s, {os_max:.3g} %)")
     else:
         reason = "; ".join(sorted(reasons)) or "no candidate"
     raise SpecError(f"specs not reachable with {kind}: {reason}")

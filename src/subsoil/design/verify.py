@@ -15,7 +15,8 @@ import control
 import numpy as np
 from scipy import signal
 
-__all__ = ["step_metrics", "margins", "closed_loop", "discrete_loop", "is_stable", "screen_step"]
+__all__ = ["step_metrics", "margins", "closed_loop", "discrete_loop", "is_stable", "screen_step",
+           "slow_mode_amplitude"]
 
 
 def closed_loop(controller, plant) -> control.TransferFunction:
@@ -116,3 +117,20 @@ def screen_step(num, den, horizon_s: float, *, threshold: float = 0.02, points: 
         return 0.0, overshoot
     last = outside[-1]
     return (float(t[last + 1]) if last + 1 < t.size else math.inf), overshoot
+
+
+def slow_mode_amplitude(num, den, s_d: complex) -> float:
+    """Largest step-response amplitude ``|r_i / p_i| / T(0)`` of a closed-loop pole slower than ``s_d``.
+
+    The design pair at ``s_d`` dominates when every slower pole is nearly cancelled by a zero, i.e.
+    when this is small (partial fractions of ``T = num/den``, distinct poles). 0 if none is slower.
+    """
+    num = np.atleast_1d(np.asarray(num, float))
+    den = np.atleast_1d(np.asarray(den, float))
+    p = np.roots(den)
+    slow = p[p.real > 0.99 * s_d.real]
+    if not slow.size:
+        return 0.0
+    dc = abs(np.polyval(num, 0.0) / np.polyval(den, 0.0))
+    r = np.polyval(num, slow) / np.polyval(np.polyder(den), slow)
+    return float(np.max(np.abs(r / slow)) / dc)

@@ -41,7 +41,8 @@ Behaviour at the edges (each one tested):
 - Manual mode (:meth:`PID.set_manual`) outputs the given command and makes the integrator track it,
   so :meth:`PID.set_auto` continues from it without a jump (bumpless transfer). After ``reset()`` the
   state is at rest (``x[-1] = 0``), so a non-zero first error gives the derivative kick of ``C(z)``
-  from rest; start in manual mode for a bumpless start.
+  from rest; start in manual mode for a bumpless start. With the derivative on the measurement the
+  first measurement primes the derivative instead (a depth is never "at rest" at 0 m).
 """
 
 from __future__ import annotations
@@ -236,7 +237,7 @@ class PID:
             self._shape = shape
             self.integrator = np.zeros(shape)
             self._d = np.zeros(shape)
-            self._x_prev = np.zeros(shape)
+            self._x_prev = np.zeros(shape) if self.derivative_on == "error" else np.full(shape, np.nan)
             self.last_command = np.full(shape, self.v_nominal)
             self.fault = np.zeros(shape, bool)
         elif shape != self._shape:
@@ -281,7 +282,9 @@ class PID:
         with np.errstate(all="ignore"):
             e = meas - sp
             x = e if self.derivative_on == "error" else meas
-            x_prev = self._x_prev  # at rest: 0, exactly the transfer function from rest
+            # D on error starts at rest (x[-1] = 0: exactly C(z) from rest); D on measurement is
+            # primed with the first measurement, since a depth of 0 m is not "rest"
+            x_prev = np.where(np.isnan(self._x_prev), x, self._x_prev)
             d = c.a * self._d + c.qd * (x - x_prev)
             span_lo, span_hi = self.v_min - self.v_nominal, self.v_max - self.v_nominal
             if self._manual is not None:

@@ -51,12 +51,20 @@ def from_utm(easting_m, northing_m, crs: CRS) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(lat, float), np.asarray(lon, float)
 
 
-def track_heading_deg(t_s, easting_m, northing_m, window_s: float) -> np.ndarray:
-    """Heading [deg clockwise from grid north] at each fix from the track over a centred window."""
+def track_heading_deg(t_s, easting_m, northing_m, window_s: float, max_gap_s: float = np.inf) -> np.ndarray:
+    """Heading [deg clockwise from grid north] at each fix from the track over a centred window.
+
+    The window is clipped to the fix's own track segment (fixes no more than ``max_gap_s`` apart), so
+    the heading at the end of a survey line is not pulled towards the start of the next one.
+    """
     t = np.asarray(t_s, float)
+    seg = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap_s)])
+    first = np.flatnonzero(np.r_[True, seg[1:] != seg[:-1]])
+    last = np.r_[first[1:] - 1, t.size - 1]
+    seg_start, seg_end = t[first][seg], t[last][seg]
     half = 0.5 * window_s
-    lo = np.clip(t - half, t[0], t[-1])
-    hi = np.clip(t + half, t[0], t[-1])
+    lo = np.clip(t - half, seg_start, seg_end)
+    hi = np.clip(t + half, seg_start, seg_end)
     de = np.interp(hi, t, easting_m) - np.interp(lo, t, easting_m)
     dn = np.interp(hi, t, northing_m) - np.interp(lo, t, northing_m)
     return np.degrees(np.arctan2(de, dn)) % 360.0
@@ -87,7 +95,7 @@ def place_tine(t_cycle_s, fixes: GnssFixes, *, antenna_to_tine_m: float, max_gap
         raise DataError("log has no GNSS track (fewer than two valid GGA fixes)")
     crs = crs or utm_crs(float(fixes.lat_deg[0]), float(fixes.lon_deg[0]))
     e, n = to_utm(fixes.lat_deg, fixes.lon_deg, crs)
-    heading = track_heading_deg(fixes.t_s, e, n, heading_window_s)
+    heading = track_heading_deg(fixes.t_s, e, n, heading_window_s, max_gap_s)
     t = np.asarray(t_cycle_s, float)
     # interval k holds t in [t_k, t_k+1]; a cycle is kept only if that interval is short enough
     k = np.searchsorted(fixes.t_s, t, side="right") - 1

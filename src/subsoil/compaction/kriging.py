@@ -37,6 +37,7 @@ from ..errors import DataError
 __all__ = ["KrigingParams", "Variogram", "fit_variogram", "krige_points", "MapGrid", "krige_grid", "idw_points"]
 
 _CANDIDATES = {"exponential": gs.Exponential, "gaussian": gs.Gaussian, "spherical": gs.Spherical}
+_BIN_POWER = 1.5  # spacing exponent of the variogram lag classes
 _BLOCK = 2048  # grid nodes solved per batch: 2048 x 33 x 33 doubles = 18 MB
 
 
@@ -75,7 +76,9 @@ def fit_variogram(x_m, y_m, values, params: KrigingParams, *, seed: int = 0) -> 
     diag = float(np.hypot(np.ptp(x), np.ptp(y)))
     if diag <= 0:
         raise DataError("variogram: all samples are at one location")
-    edges = np.linspace(0.0, params.variogram_max_lag_fraction * diag, params.variogram_bins + 1)
+    # lag classes widen with distance (edges ~ u^1.5): the short lags that fix nugget and range get
+    # more, narrower classes, the long ones that only confirm the sill fewer
+    edges = params.variogram_max_lag_fraction * diag * np.linspace(0.0, 1.0, params.variogram_bins + 1) ** _BIN_POWER
     sample = params.variogram_sample if z.size > params.variogram_sample else None
     center, gamma, counts = gs.vario_estimate((x, y), z, edges, sampling_size=sample, sampling_seed=seed,
                                               return_counts=True)

@@ -125,8 +125,8 @@ def test_bus_silence_stops_commands_within_300_ms_and_logs_the_fault(rig, tmp_pa
         th.start()
         loop.run(duration_s=2.0)
         th.join()
-    last_status = max(t for t, _ in ecu.statuses)
-    assert last_status <= silenced_at["t"] + 0.005
+    last_status = max(t for t, _ in ecu.statuses)  # the status timeout runs from here
+    assert last_status <= silenced_at["t"] + S.command_period  # a status already on its way may still go out
     last_command = max(t for t, _ in ecu.commands)
     assert last_command > silenced_at["t"] - S.command_period - 0.02  # it was commanding until then
     assert last_command - last_status <= S.status_timeout + 0.01, "commands went on after the status timeout"
@@ -166,3 +166,25 @@ def test_no_command_before_the_first_status(rig):
         time.sleep(0.03)
     assert len(ecu.commands) == n0
     assert backend.read().hitch_fault is not None
+
+
+def test_a_stalled_loop_stops_the_commands(rig):
+    """The sender is a watchdog on the loop: a command not refreshed for status_timeout is not resent."""
+    ecu, backend = rig
+    backend.wait_for_status()
+    backend.write(6.0)  # one write, then the loop "hangs"
+    t_write = time.monotonic()
+    time.sleep(S.status_timeout + 3 * S.command_period)
+    times = [t for t, _ in ecu.commands]
+    assert times, "the command was sent while fresh"
+    assert max(times) - t_write <= S.status_timeout + 0.01
+
+
+def test_wait_for_status_without_a_tractor():
+    channel = f"subsoil-empty-{time.monotonic_ns()}"
+    backend = IsobusBackend(S, None, open_bus("virtual", channel))
+    try:
+        with pytest.raises(HardwareError, match=r"no Rear Hitch Status \(PGN 65093\) from the tractor within 0.3 s"):
+            backend.wait_for_status()
+    finally:
+        backend.close()

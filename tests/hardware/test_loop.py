@@ -133,3 +133,24 @@ def test_stop_from_outside_ends_the_run_and_stops_commanding():
     loop.on_cycle = lambda rec: loop.stop() if rec.k == 9 else None
     st = loop.run(duration_s=10.0)
     assert st.cycles == 10 and plant.writes[-1] is None
+
+
+def test_limit_status_freezes_the_pid_integrator():
+    """Anti-windup end to end: while the hitch reports a limit, the PID's integral does not move."""
+    from dataclasses import replace
+
+    from subsoil.controllers.pid import PID, PIDGains
+
+    class LimitedDeep(FlatHitchPlant):
+        def read(self):
+            f = super().read()
+            return replace(f, saturated=30 <= self.k < 60)
+
+    pid = PID(PIDGains(kp=20.0, ki=20.0), RATE, v_min=0.0, v_max=10.0, v_nominal=5.0)
+    integ = []
+    loop = make_loop(LimitedDeep(T, depth_at_nominal_m=SP + 0.05), pid)
+    loop.on_cycle = lambda rec: integ.append(float(pid.integrator))
+    loop.run(duration_s=3.0)
+    integ = np.array(integ)
+    assert np.ptp(integ[30:60]) == 0.0  # held while saturated
+    assert abs(integ[29] - integ[0]) > 1e-3 and abs(integ[89] - integ[60]) > 1e-3  # integrating otherwise

@@ -56,8 +56,14 @@ class DiscreteTF:
             raise ConfigError(f"fs must be a positive sample rate in Hz, got {fs!r}")
         if not v_min < v_max or not v_min <= v_nominal <= v_max:
             raise ConfigError(f"need v_min < v_max and v_nominal within them, got {v_min}, {v_max}, {v_nominal}")
-        # pad the numerator to the denominator's length: both in powers of z^-1 with equal delay
-        num = np.concatenate([np.zeros(den.size - num.size), num])
+        num = np.trim_zeros(num, "f")
+        if not num.size:
+            num = np.zeros(1)
+        # C(z) = z^-d N(z)/D(z) with d the relative degree: scipy's tf2sos reads (num, den) in powers
+        # of z^-1 and would drop that delay, so the sections get N/D of equal degree and a d-sample
+        # input delay line runs in front of them
+        self.delay = den.size - num.size
+        num = np.concatenate([num, np.zeros(self.delay)])
         poles = np.roots(den) if den.size > 1 else np.array([])
         if poles.size and np.max(np.abs(poles)) > 1.0 + 1e-9:
             raise ConfigError("discrete controller is unstable (a pole outside the unit circle)")
@@ -76,6 +82,7 @@ class DiscreteTF:
         self._shape = None
         self._state = None
         self._bias = None
+        self._line = None
         self.last_command = None
         self.fault = np.asarray(False)
         self._manual = None
@@ -97,6 +104,7 @@ class DiscreteTF:
         if self._shape is None:
             self._shape = shape
             self._state = np.zeros((len(self.sos), 2) + shape)
+            self._line = np.zeros((self.delay,) + shape)
             self._bias = np.zeros(shape)
             self.last_command = np.full(shape, self.v_nominal)
             self.fault = np.zeros(shape, bool)
@@ -117,7 +125,12 @@ class DiscreteTF:
         shape = np.broadcast_shapes(meas.shape, sp.shape)
         self._ensure(shape)
         with np.errstate(all="ignore"):
-            x = np.broadcast_to(meas - sp, shape)
+            x_in = np.broadcast_to(meas - sp, shape)
+            if self.delay:
+                x, line = self._line[0], np.concatenate([self._line[1:], x_in[None]], axis=0)
+                bad_in = ~np.isfinite(x_in)
+            else:
+                x, line, bad_in = x_in, self._line, np.zeros(shape, bool)
             new = np.empty_like(self._state)
             for i, (b0, b1, b2, _a0, a1, a2) in enumerate(self.sos):
                 s1, s2 = self._state[i]
@@ -132,8 +145,10 @@ class DiscreteTF:
                 bias = self._bias * self.fade
                 v_raw = self.v_nominal + x + bias
             v = np.clip(v_raw, self.v_min, self.v_max)
-            bad = ~(np.isfinite(v) & np.all(np.isfinite(new), axis=(0, 1)) & np.isfinite(bias))
+            bad = ~(np.isfinite(v) & np.all(np.isfinite(new), axis=(0, 1)) & np.isfinite(bias)) | bad_in
         self._state = np.where(bad, self._state, new)
+        if self.delay:
+            self._line = np.where(bad, self._line, line)
         self._bias = np.where(bad, self._bias, bias)
         v = np.where(bad, self.last_command, v)
         self.fault = self.fault | bad

@@ -206,10 +206,10 @@ def _lp_objective(phases, lines, amplitudes, n_samples, p):
     x = synthesise(lines, amplitudes, phases, n_samples)
     m = np.max(np.abs(x))
     z = x / m
-    az = np.abs(z)
-    s = np.sum(az**p)
+    zp1 = np.abs(z) ** (p - 1)  # one power serves both the norm and its gradient
+    s = np.sum(zp1 * np.abs(z))
     f = np.log(s) / p + np.log(m)
-    g = np.sign(z) * az ** (p - 1) / (s * m)
+    g = np.sign(z) * zp1 / (s * m)
     gk = np.fft.rfft(g)[lines]
     grad = -amplitudes * np.imag(np.exp(1j * phases) * np.conj(gk))
     return f, grad

@@ -15,6 +15,7 @@ from .config import build, param, read_preset
 from .errors import ConfigError
 from .plant.hitch import Hitch, HitchParams
 from .plant.tractor import Tractor, TractorParams
+from .sensors.fusion import FusionParams
 from .sensors.ultrasonic import UltrasonicParams
 from .sensors.wheel import WheelParams
 
@@ -50,6 +51,7 @@ class Machine:
     tyres: TyreParams
     wheel_sensor: WheelParams
     ultrasonic: UltrasonicParams
+    sinkage_fusion: FusionParams
 
     def hitch_model(self) -> Hitch:
         return Hitch(self.hitch)

@@ -32,7 +32,8 @@ from ..plant.terrain import FieldSurface, realise_field
 from .ultrasonic import UltrasonicSensor
 from .wheel import WheelSensor
 
-__all__ = ["LineResult", "SurfaceResult", "compare_sensors", "has_stubble"]
+__all__ = ["LineResult", "SurfaceResult", "DrivenLines", "compare_sensors", "drive_sensors", "has_stubble",
+           "surface_lead_m"]
 
 
 @dataclass(frozen=True)
@@ -71,46 +72,46 @@ def _stack(a: FieldSurface, b: FieldSurface) -> FieldSurface:
     )
 
 
-def compare_sensors(
+@dataclass(frozen=True)
+class DrivenLines:
+    """Both sensors' frame heights on the same ground points, after the settling distance.
+
+    ``x_m`` (m,) wheel positions along the line; ``wheel_m`` and ``ultrasonic_m`` (batch, m) the frame
+    height from the calibrated LVDT and from the ultrasonic re-indexed to those positions (m);
+    ``airborne_fraction`` (batch,) the share of plant steps the wheel was off the ground.
+    """
+
+    x_m: np.ndarray
+    wheel_m: np.ndarray
+    ultrasonic_m: np.ndarray
+    airborne_fraction: np.ndarray
+
+
+def drive_sensors(
     machine: Machine,
     field: FieldParams,
+    surface: FieldSurface,
     *,
-    name: str,
-    clean_lines: int,
-    stubble_line: bool,
-    speed_m_s: float,
     length_m: float,
+    speed_m_s: float,
     rate_hz: float,
     rng: np.random.Generator,
     settle_m: float = 2.0,
-) -> SurfaceResult:
-    """Drive ``clean_lines`` lines without stubble (and one with the field's stubble if asked) and
-    compare the two sensors; see the module docstring."""
+) -> DrivenLines:
+    """Carry the frame over ``surface`` (tine from 0 to ``length_m``) and record both sensors."""
     for label, value in (("speed", speed_m_s), ("length", length_m), ("rate", rate_hz)):
         if not (math.isfinite(value) and value > 0):
             raise ModelError(f"sensor test: {label} must be > 0, got {value!r}")
-    if clean_lines < 1:
-        raise ModelError(f"sensor test: need at least one clean line, got {clean_lines}")
     w, u, tr, ty = machine.wheel_sensor, machine.ultrasonic, machine.tractor, machine.tyres
-    # positions along the pass relative to the tine, m
-    s_wheel = w.ahead_of_tine
-    s_us = s_wheel + u.ahead_of_wheel
-    s_rear = tr.tine_behind_rear_axle
-    s_front = s_rear + tr.wheelbase
-    lead = s_front + ty.contact_length_front + 1.0
-    surface = realise_field(field.without("stubble"), length_m, batch=clean_lines, rng=rng, lead_m=lead)
-    if stubble_line:
-        surface = _stack(surface, realise_field(field, length_m, batch=1, rng=rng, lead_m=lead))
+    s_wheel, s_us, s_rear, s_front = _positions(machine)
     batch = surface.batch
     wheel, sonar = WheelSensor(w, field), UltrasonicSensor(u, field)
     wheel_track, beam = wheel.prepare(surface), sonar.prepare(surface)
     front = surface.tyre_enveloped(ty.contact_length_front)
     rear = surface.tyre_enveloped(ty.contact_length_rear)
-
     dt = 1.0 / rate_hz
     steps = int(length_m / (speed_m_s * dt))
-    x0 = 0.0
-    x_tine = x0 + speed_m_s * dt * np.arange(steps)
+    x_tine = speed_m_s * dt * np.arange(steps)
     # the frame's motion is prescribed, so compute it for the whole pass at once: (batch, steps)
     wf = surface.sample_common(front, x_tine + s_front)
     wr = surface.sample_common(rear, x_tine + s_rear)
@@ -137,20 +138,61 @@ def compare_sensors(
     # the ultrasonic report at t is of the ground under its beam at t - lag
     x_measured_us = x_tine - speed_m_s * u.lag + s_us
     x_wheel = x_tine + s_wheel
-    keep = (x_tine >= x0 + settle_m) & (x_wheel <= x_measured_us[-1]) & (x_wheel >= x_measured_us[0])
-    results = []
-    for b in range(batch):
-        us_at_wheel = np.interp(x_wheel[keep], x_measured_us, h_us[:, b])
-        diff = h_wheel[keep, b] - us_at_wheel
-        results.append(
-            LineResult(
-                line=b + 1,
-                stubble=bool(stubble_line and b == batch - 1),
-                sd_m=float(np.std(diff)),
-                mean_m=float(np.mean(diff)),
-                wheel_airborne_fraction=float(airborne[b] / steps),
-            )
+    keep = (x_tine >= settle_m) & (x_wheel <= x_measured_us[-1]) & (x_wheel >= x_measured_us[0])
+    us_at_wheel = np.array([np.interp(x_wheel[keep], x_measured_us, h_us[:, b]) for b in range(batch)])
+    return DrivenLines(x_m=x_wheel[keep], wheel_m=h_wheel[keep].T.copy(), ultrasonic_m=us_at_wheel,
+                       airborne_fraction=airborne / steps)
+
+
+def _positions(machine: Machine) -> tuple[float, float, float, float]:
+    """Wheel, ultrasonic, rear and front axle positions ahead of the tine (m)."""
+    s_wheel = machine.wheel_sensor.ahead_of_tine
+    s_rear = machine.tractor.tine_behind_rear_axle
+    return s_wheel, s_wheel + machine.ultrasonic.ahead_of_wheel, s_rear, s_rear + machine.tractor.wheelbase
+
+
+def surface_lead_m(machine: Machine) -> float:
+    """How far the field must extend beyond the tine's pass for the tractor and the sensors (m)."""
+    return _positions(machine)[3] + machine.tyres.contact_length_front + 1.0
+
+
+def compare_sensors(
+    machine: Machine,
+    field: FieldParams,
+    *,
+    name: str,
+    clean_lines: int,
+    stubble_line: bool,
+    speed_m_s: float,
+    length_m: float,
+    rate_hz: float,
+    rng: np.random.Generator,
+    settle_m: float = 2.0,
+) -> SurfaceResult:
+    """Drive ``clean_lines`` lines without stubble (and one with the field's stubble if asked) and
+    compare the two sensors; see the module docstring."""
+    for label, value in (("speed", speed_m_s), ("length", length_m), ("rate", rate_hz)):
+        if not (math.isfinite(value) and value > 0):
+            raise ModelError(f"sensor test: {label} must be > 0, got {value!r}")
+    if clean_lines < 1:
+        raise ModelError(f"sensor test: need at least one clean line, got {clean_lines}")
+    lead = surface_lead_m(machine)
+    surface = realise_field(field.without("stubble"), length_m, batch=clean_lines, rng=rng, lead_m=lead)
+    if stubble_line:
+        surface = _stack(surface, realise_field(field, length_m, batch=1, rng=rng, lead_m=lead))
+    driven = drive_sensors(machine, field, surface, length_m=length_m, speed_m_s=speed_m_s, rate_hz=rate_hz,
+                           rng=rng, settle_m=settle_m)
+    diff = driven.wheel_m - driven.ultrasonic_m
+    results = [
+        LineResult(
+            line=b + 1,
+            stubble=bool(stubble_line and b == surface.batch - 1),
+            sd_m=float(np.std(diff[b])),
+            mean_m=float(np.mean(diff[b])),
+            wheel_airborne_fraction=float(driven.airborne_fraction[b]),
         )
+        for b in range(surface.batch)
+    ]
     clean = [r.mean_m for r in results if not r.stubble]
     return SurfaceResult(
         surface=name,

@@ -105,3 +105,25 @@ def test_sim_rate_must_divide_the_plant_rate():
     twin = Twin(MACHINE, load_field("field-a"), speed_m_s=0.5, length_m=2.0, seed=1)
     with pytest.raises(ConfigError, match="not a whole number of the twin's"):
         SimBackend(twin, 1 / 7.0)
+
+
+def test_sim_gnss_fixes_follow_the_pass():
+    import datetime as dt
+
+    from subsoil.hardware.sim import SimGnss
+    from subsoil.runlog.gnss import parse_fixes, place_cycles
+
+    s = RT.sim
+    gnss = SimGnss(s, dt.datetime(2026, 4, 20, 10, 0, tzinfo=dt.timezone.utc), 0.5, np.random.default_rng(0))
+    rows = []
+    for k in range(301):  # 10 s of cycles at 30 Hz
+        t = k / RATE
+        rows += [(t, line) for line in gnss.sentences(t, lambda tt: 0.5 * tt)]
+    fixes = parse_fixes(rows)
+    assert len(fixes) == int(10 * s.gnss_rate) + 1  # GGA at 10 Hz, t = 0 included
+    placed = place_cycles(fixes.t_s, fixes)
+    e, n = placed["easting_m"] - placed["easting_m"][0], placed["northing_m"] - placed["northing_m"][0]
+    # heading 0: due north at 0.5 m/s; the fit recovers the speed to well within the RTK noise over 5 m
+    slope = np.polyfit(fixes.t_s, n, 1)[0]
+    assert slope == pytest.approx(0.5, abs=3 * s.gnss_noise / 5.0)
+    assert np.std(e) == pytest.approx(s.gnss_noise, rel=0.25)  # cross-track scatter is the RTK noise (101 fixes)

@@ -20,6 +20,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import ConfigError, DataError
 from ._common import add_json, add_preset, emit, progress
 
@@ -176,7 +178,12 @@ def _run(args, stack: contextlib.ExitStack) -> int:
             length = speed * (duration + 2.0 / rate)
             progress(args, f"subsoil run: building the twin ({args.field}, {length:.1f} m, seed {seed})")
             twin = Twin(machine, field, speed_m_s=speed, length_m=length, seed=seed, setpoint_depth_m=setpoint)
-            backend = SimBackend(twin, 1.0 / rate)
+            from ..hardware.sim import SimGnss  # noqa: PLC0415
+
+            start_utc = _dt.datetime.now(_dt.timezone.utc)
+            gnss = SimGnss(rt.sim, start_utc, speed, np.random.default_rng(np.random.SeedSequence([seed, 1])))
+            backend = SimBackend(twin, 1.0 / rate, gnss=gnss)
+            meta_extra["start_time"] = start_utc.isoformat()
             conversion = backend.conversion()
             meta_extra.update(field=args.field, speed_m_s=speed, seed=seed)
             if args.fast:
@@ -251,8 +258,6 @@ def _run(args, stack: contextlib.ExitStack) -> int:
     summary.update(log=log_path, backend=args.backend, rate_hz=rate, interrupted=interrupted.is_set(),
                    scheduling=scheduling)
     if args.backend == "replay":
-        import numpy as np  # noqa: PLC0415
-
         logged = backend.logged_commands()[:len(backend.commands)]
         mine = np.array([np.nan if c is None else c for c in backend.commands], float)
         same = (mine == logged) | (np.isnan(mine) & np.isnan(logged))

@@ -5,19 +5,70 @@ runs in real time with the real clock, or as fast as the computer can with a vir
 conversion the loop needs is the twin's own wheel calibration, so the loop measures depth exactly as
 the simulator's controller path does. The twin has no hitch status: ``saturated`` is reported when
 the hitch sits on an end stop. The pass ends (``StopIteration``) when the tine reaches its length.
-The twin carries no GNSS, so sim logs have no NMEA (a GeoPackage export says so).
+With a :class:`SimGnss` the backend also emits NMEA GGA and RMC sentences of the tine's position on a
+straight pass (the antenna offset is not modelled), so a sim log exports to a GeoPackage like a
+survey log does.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
 import math
 
 import numpy as np
+from pyproj import Transformer
 
 from .backend import SensorFrame
 from .convert import DepthConversion
 
-__all__ = ["SimBackend"]
+__all__ = ["SimBackend", "SimGnss"]
+
+
+class SimGnss:
+    """RTK fixes of a straight pass: ``x`` m along ``heading`` from the origin, with noise, as NMEA.
+
+    Parameters
+    ----------
+    settings : SimRunSettings
+        ``gnss_rate``, ``gnss_noise``, ``origin_lat``, ``origin_lon``, ``heading``.
+    start_utc : datetime
+        UTC time of ``t = 0`` (the sentences carry time of day).
+    speed_m_s : float
+        Forward speed reported in RMC.
+    rng : numpy Generator
+        Noise stream.
+    """
+
+    def __init__(self, settings, start_utc: _dt.datetime, speed_m_s: float, rng: np.random.Generator) -> None:
+        from ..runlog.gnss import utm_crs  # noqa: PLC0415
+
+        self.s, self.start, self.speed_m_s, self.rng = settings, start_utc, float(speed_m_s), rng
+        crs = utm_crs(settings.origin_lat, settings.origin_lon)
+        self._fwd = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+        self._inv = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+        self.e0, self.n0 = self._fwd.transform(settings.origin_lon, settings.origin_lat)
+        h = math.radians(settings.heading)
+        self._dir = (math.sin(h), math.cos(h))
+        self._next = 0  # index of the next fix
+
+    def sentences(self, t_s: float, x_of_t) -> tuple[str, ...]:
+        """GGA + RMC of every fix due by ``t_s``; ``x_of_t(t)`` gives the distance travelled (m)."""
+        from ..compaction.nmea import format_gga, format_rmc  # noqa: PLC0415
+
+        out = []
+        period = 1.0 / self.s.gnss_rate
+        while self._next * period <= t_s + 1e-9:
+            t = self._next * period
+            x = x_of_t(t)
+            ne = self.rng.standard_normal(2) * self.s.gnss_noise
+            e = self.e0 + x * self._dir[0] + ne[0]
+            n = self.n0 + x * self._dir[1] + ne[1]
+            lon, lat = self._inv.transform(e, n)
+            when = self.start + _dt.timedelta(seconds=t)
+            out.append(format_gga(when, lat, lon))
+            out.append(format_rmc(when, lat, lon, speed_m_s=self.speed_m_s, course_deg=self.s.heading))
+            self._next += 1
+        return tuple(out)
 
 
 class SimBackend:
@@ -32,7 +83,7 @@ class SimBackend:
 
     name = "sim"
 
-    def __init__(self, twin, period_s: float) -> None:
+    def __init__(self, twin, period_s: float, *, gnss: SimGnss | None = None) -> None:
         if twin.batch != 1:
             raise ValueError("the sim backend drives one field (batch=1)")
         steps = period_s / twin.dt
@@ -46,6 +97,7 @@ class SimBackend:
         self._last_v = twin.machine.hitch.v_nominal
         hp = twin.machine.hitch
         self._v_min, self._v_max = hp.v_min, hp.v_max
+        self.gnss = gnss
         self.closed = False
 
     def conversion(self) -> DepthConversion:
@@ -58,9 +110,12 @@ class SimBackend:
             raise StopIteration  # end of the simulated pass
         pos = float(r.hitch_position_v[0])
         at_stop = pos <= self._v_min or pos >= self._v_max
+        x0 = float(r.x_m[0]) - self.twin.speed * float(r.t_s)  # constant speed: x(t) = x0 + v t
+        nmea = () if self.gnss is None else self.gnss.sentences(float(r.t_s), lambda t: x0 + self.twin.speed * t)
         return SensorFrame(t_s=float(r.t_s), lvdt_v=float(r.lvdt_v[0]), ultrasonic_m=float(r.ultrasonic_m[0]),
                            draught_n=float(r.draught_n[0]), moisture_pct=float(r.moisture_pct[0]),
-                           speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]), saturated=at_stop)
+                           speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]), saturated=at_stop,
+                           nmea=nmea)
 
     def write(self, command_v: float | None) -> None:
         if self.closed:

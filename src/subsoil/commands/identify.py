@@ -7,6 +7,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 from ..errors import DataError
@@ -73,7 +75,7 @@ def run(args) -> int:
         t, u, y = read_measurement(args.data)
         exp = prepare(t, u, y, args.period, discard=args.discard, fs=args.fs,
                       periodicity_tolerance=settings.fit.periodicity_tolerance)
-        exp = type(exp)(**{**exp.__dict__, "source": str(args.data)})
+        exp = dataclasses.replace(exp, source=str(args.data))
     res = identify_experiment(exp, order=order, cost=cost, integrator=args.integrator, delay=args.delay,
                               hold=args.hold, settings=settings)
     if args.out:
@@ -102,10 +104,15 @@ def _table(res, args) -> str:
         f"fit: cost {fit.cost_kind}, hold {fit.hold}, {fit.iterations} Levenberg-Marquardt iterations "
         f"after {fit.start_iterations} Sanathanan-Koerner",
     ]
-    verdict = "consistent with noise" if fit.cost_consistent else (
-        "ABOVE: model error or nonlinear distortion" if fit.cost > fit.cost_band[1] else "below: noise overestimated")
-    lines.append(f"cost {fit.cost:.4g}, expected {fit.expected_cost:.4g} (95 % band {fit.cost_band[0]:.4g}-"
-                 f"{fit.cost_band[1]:.4g}, {fit.dof} dof): {verdict}")
+    if not math.isfinite(fit.expected_cost):
+        lines.append(f"cost {fit.cost:.4g}: expected value not defined for {frf.periods} periods (need >= 3)")
+    else:
+        verdict = "consistent with noise" if fit.cost_consistent else (
+            "ABOVE: model error or nonlinear distortion" if fit.cost > fit.cost_band[1] else "below: noise overestimated")
+        lines.append(f"cost {fit.cost:.4g}, expected {fit.expected_cost:.4g} (95 % band {fit.cost_band[0]:.4g}-"
+                     f"{fit.cost_band[1]:.4g}, {fit.dof} dof): {verdict}")
+    if not all(math.isfinite(v) for v in fit.param_std):
+        lines.append(f"standard deviations of the ML fit need >= 4 periods, got {frf.periods}")
     lines.append(f"{'parameter':<10} {'value':>13} {'std':>11} {'rel std':>8}")
     for name, v, s in zip(fit.param_names, fit.params, fit.param_std):
         rel = f"{abs(s / v) * 100:.2f} %" if v else "-"

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import control
 import numpy as np
 
@@ -27,7 +29,7 @@ from .frf import FRF, detect_lines, estimate_frf, period_spectra
 
 __all__ = [
     "IdentResult", "identify_experiment", "identify_data", "identify_twin", "load_settings",
-    "read_measurement", "write_measurement",
+    "read_measurement", "write_measurement", "true_parameters",
 ]
 
 
@@ -68,6 +70,21 @@ class IdentResult:
         return out
 
 
+def _plain(obj):
+    """Plain JSON values: numpy scalars to Python, non-finite floats (undefined std) to None."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
 def _model_json(fit: FitResult, frf: FRF, exp: Experiment) -> dict:
     meta = {
         "source": "subsoil identify",
@@ -86,7 +103,7 @@ def _model_json(fit: FitResult, frf: FRF, exp: Experiment) -> dict:
         meta["distortion"] = frf.distortion.summary()
     if exp.limits is not None:
         meta["hitch_limits"] = exp.limits.record()
-    return to_json(fit.model, input="V", output="m", meta=meta)
+    return to_json(fit.model, input="V", output="m", meta=_plain(meta))
 
 
 def identify_experiment(exp: Experiment, *, order: tuple[int, int] = (0, 2), cost: str = "ml",

@@ -54,14 +54,14 @@ def no_controller(fs: float = 30.0, *, limits=None, v_nominal: float | None = No
     """Controller JSON of type "none": the hitch held at ``v_nominal``."""
     lim, vn = _limits(limits, v_nominal)
     zero = control.tf([0.0], [1.0])
-    return {
+    return _plain({
         "type": "none",
         "continuous": lti.to_json(zero, input="m", output="V"),
         "discrete": lti.to_json(control.tf([0.0], [1.0], 1.0 / fs), input="m", output="V"),
         "fs": float(fs),
         "limits": lim,
         "operating_point": {"v_nominal": vn},
-    }
+    })
 
 
 def design_controller(plant_tf, kind: str, *, settling_time_s: float = 0.78, overshoot_pct: float = 10.0,
@@ -153,4 +153,18 @@ def to_controller_json(d: Design, g, *, fs: float, method: str, limits: dict, v_
                        ("predicted_delay", "the discrete loop with one sample of delay")):
         if not obj[key]["stable"]:
             obj["notes"].append(f"{words} is unstable: raise fs or relax the specs")
+    return _plain(obj)
+
+
+def _plain(obj):
+    """Plain JSON values: numpy scalars to float/bool, non-finite floats (an unstable loop) to None."""
+    if isinstance(obj, dict):
+        return {k: _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (float, np.floating, int, np.integer)):
+        v = float(obj) if not isinstance(obj, (int, np.integer)) else int(obj)
+        return v if not isinstance(v, float) or math.isfinite(v) else None
     return obj

@@ -210,12 +210,11 @@ def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float |
                     continue
                 slack = min(1.0 - ts / ts_max, 1.0 - os_ / os_max)
                 if i == 0 and first is not None and scale == 1.0 and pf == filters[0]:
-                    word = "meets" if slack >= 0 else "misses"
-                    notes.append(f"first choice (free factor {x:.4g}) {word} the specs: Ts {ts:.3f} s, "
-                                 f"overshoot {os_:.1f} %")
                     if slack >= 0:
                         ranked = [(math.inf, cand)]
                         break
+                    notes.append(f"first choice (free factor {x:.4g}) misses the specs: Ts {ts:.3f} s, "
+                                 f"overshoot {os_:.1f} %")
                 if slack >= 0:
                     ranked.append((slack, cand))
                 elif best_fail is None or slack > best_fail[0]:
@@ -245,15 +244,15 @@ def _finish(kind: str, g, specs: Specs, s_d: complex, cand: _Candidate) -> Desig
         zi, zd = cand.zeros
         if kind == "pid":
             # C = k (s + zi)(s + zd) / s -> kd = k, kp = k (zi + zd), ki = k zi zd
-            gains = PIDGains(kp=k * (zi + zd), ki=k * zi * zd, kd=k, tf=0.0)
+            gains = PIDGains(kp=float(k * (zi + zd)), ki=float(k * zi * zd), kd=float(k), tf=0.0)
         else:
             # C = k (s + zi)(s + zd) / (s (s + pf)); with tf = 1/pf (matching PIDGains.continuous_tf):
             # ki = k zi zd tf, kp = (k (zi + zd) - ki) tf, kd = (k - kp) tf
             tf = 1.0 / cand.poles[1]
             ki = k * zi * zd * tf
             kp = (k * (zi + zd) - ki) * tf
-            gains = PIDGains(kp=kp, ki=ki, kd=(k - kp) * tf, tf=tf)
-    return Design(kind, c, cand.k, cand.zeros, cand.poles, s_d, specs, m, gains)
+            gains = PIDGains(kp=float(kp), ki=float(ki), kd=float((k - kp) * tf), tf=float(tf))
+    return Design(kind, c, float(cand.k), cand.zeros, cand.poles, s_d, specs, m, gains)
 
 
 def _with_notes(d: Design, notes: list[str]) -> Design:
@@ -268,7 +267,7 @@ def _lead_make(ng, dg, s_d, z, _pf):
     p, k = placed
     if not p > z:
         return "the angle condition needs a lag, not a lead (the plant already has enough phase)"
-    return _Candidate(k, (float(z),), (float(p),), float(z))
+    return _Candidate(float(k), (float(z),), (float(p),), float(z))
 
 
 def _pid_make(ng, dg, s_d, zi, pf):
@@ -281,7 +280,7 @@ def _pid_make(ng, dg, s_d, zi, pf):
         # positive PIDF gains need kp > 0 and kd > 0: kd = k tf^2 (pf - zi)(pf - zd) / pf ... both zeros below pf
         if not (zi < pf and zd < pf):
             return "the PD zero would lie above the derivative filter pole (negative D gain)"
-    return _Candidate(k, (float(zi), float(zd)), tuple(float(p) for p in poles), float(zi))
+    return _Candidate(float(k), (float(zi), float(zd)), tuple(float(p) for p in poles), float(zi))
 
 
 def design_lead(plant, specs: Specs, *, defaults: DesignDefaults | None = None) -> Design:

@@ -1,0 +1,68 @@
+import json
+
+import pytest
+
+from subsoil.cli import main
+
+
+def test_design_json_out_and_plot(capsys, tmp_path):
+    out, png = tmp_path / "pidf.json", tmp_path / "pidf.png"
+    assert main(["design", "--controller", "pidf", "--json", "--out", str(out), "--plot", str(png)]) == 0
+    captured = capsys.readouterr()
+    printed = json.loads(captured.out)
+    saved = json.loads(out.read_text())
+    assert printed == saved
+    assert saved["type"] == "pidf" and saved["fs"] == 30.0
+    assert saved["predicted"]["steady_state_error"] == pytest.approx(0.0, abs=1e-9)
+    assert png.stat().st_size > 20_000
+    assert "designing pidf controller" in captured.err
+
+
+def test_design_table(capsys):
+    assert main(["design", "--controller", "p"]) == 0
+    out = capsys.readouterr().out
+    assert "C(s) = 106.8 / 1  V/m" in out
+    assert "static error 20.0 %" in out
+
+
+def test_design_from_plant_file_and_options(capsys, tmp_path):
+    plant = tmp_path / "plant.json"
+    plant.write_text(json.dumps({"kind": "tf", "num": [2.0], "den": [1.0, 2.5, 1.0], "dt": 0}))
+    assert main(["design", "--plant", str(plant), "--controller", "lead", "--settling-time", "1.0",
+                 "--overshoot", "5", "--fs", "50", "--method", "zoh", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["fs"] == 50.0 and obj["method"] == "zoh"
+    assert obj["discrete"]["dt"] == pytest.approx(0.02)
+    assert obj["design_point"][0] == pytest.approx(-4.0)
+    assert obj["predicted"]["overshoot_pct"] <= 5.0 + 2.0
+
+
+def test_unreachable_specs_exit_2(capsys, tmp_path):
+    plant = tmp_path / "slow.json"
+    plant.write_text(json.dumps({"kind": "tf", "num": [1e4], "den": [1.0, 36.0, 428.0, 1680.0], "dt": 0}))
+    assert main(["design", "--plant", str(plant), "--controller", "lead", "--settling-time", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("subsoil design: error: specs not reachable with lead: ")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--plant", "missing.json"], "subsoil design: error: missing.json: no such model file"),
+        (["--settling-time", "-1"], "subsoil design: error: --settling-time must be a positive number, got -1"),
+        (["--overshoot", "0"], "subsoil design: error: overshoot must be between 0 and 100 %, got 0"),
+        (["--zeta", "1.5"], "subsoil design: error: zeta must be between 0 and 1 (an underdamped design point), got 1.5"),
+    ],
+)
+def test_bad_input_one_line(capsys, argv, message):
+    assert main(["design", "--controller", "pid", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == message
+
+
+def test_unstable_plant_file(capsys, tmp_path):
+    plant = tmp_path / "unstable.json"
+    plant.write_text(json.dumps({"kind": "tf", "num": [1.0], "den": [1.0, -1.0, 2.0], "dt": 0}))
+    assert main(["design", "--plant", str(plant), "--controller", "p"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "subsoil design: error: plant must be stable (every pole in the left half plane)")

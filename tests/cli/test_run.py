@@ -107,3 +107,38 @@ def test_bad_controller_json(tmp_path, capsys):
     assert main(["run", "--controller", str(bad), "--fast"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"subsoil run: error: {bad}: not valid JSON")
+
+
+def test_ctrl_c_stops_commanding_and_closes_the_log(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    log = tmp_path / "int.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "subsoil.cli", "run", "--duration", "30", "--seed", "3", "--log",
+                             str(log), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # wait until the loop is logging cycles
+            time.sleep(0.2)
+            if log.exists():
+                try:
+                    with RunLogReader(log) as r:
+                        if len(r) > 10:
+                            break
+                except Exception:  # noqa: BLE001 (file being created)
+                    pass
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    summary = json.loads(out)
+    assert summary["interrupted"] is True and 10 < summary["cycles"] < 30 * 30
+    with RunLogReader(log) as r:
+        events = r.events()
+        n = len(r)
+    assert n == summary["cycles"]  # every cycle reached the file: closed cleanly, nothing lost
+    assert events[-1]["kind"] == "stop" and json.loads(events[-1]["detail"]) == {"interrupted": True}

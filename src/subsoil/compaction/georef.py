@@ -16,6 +16,7 @@ is dropped (a GNSS gap), never extrapolated.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from pyproj import CRS, Transformer
@@ -30,6 +31,12 @@ __all__ = ["utm_crs", "to_utm", "from_utm", "track_heading_deg", "Placement", "p
 
 def utm_crs(lat_deg: float, lon_deg: float) -> CRS:
     """The WGS 84 UTM zone containing a point (e.g. EPSG:32631 for Heverlee, 50.86 N 4.68 E)."""
+    # the database query takes ~0.2 s; a field's fixes all ask about the same 100 m, so cache on that
+    return _utm_crs(round(float(lat_deg), 3), round(float(lon_deg), 3))
+
+
+@lru_cache(maxsize=64)
+def _utm_crs(lat_deg: float, lon_deg: float) -> CRS:
     info = query_utm_crs_info(datum_name="WGS 84",
                               area_of_interest=AreaOfInterest(lon_deg, lat_deg, lon_deg, lat_deg))
     if not info:

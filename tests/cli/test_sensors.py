@@ -49,3 +49,17 @@ def test_bad_input(capsys, argv, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == message
     assert len(err) == 1
+
+
+def test_plot_and_fused_sinkage(capsys, tmp_path):
+    png = tmp_path / "sensors.png"
+    assert main(["sensors", "--surface", "field-a", "--lines", "1", "--length", "12", "--plot", str(png),
+                 "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["plot"] == str(png) and png.stat().st_size > 20_000
+    lines = obj["surfaces"][0]["lines"]
+    clean, stubble = lines[0], lines[-1]
+    assert stubble["stubble"] and not clean["stubble"]
+    # the on-line estimate is not fooled by the stubble echoes the way the plain mean is
+    truth = obj["surfaces"][0]["configured_sinkage_m"]
+    assert abs(stubble["fused_sinkage_m"] - truth) < 0.5 * abs(stubble["mean_m"] - truth)

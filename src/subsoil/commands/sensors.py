@@ -32,6 +32,7 @@ def register(sub) -> None:
                    help="forward speed, m/s (default 0.5, the paper's survey speed)")
     p.add_argument("--length", type=float, default=30.0, metavar="M", help="length of each line, m (default 30)")
     p.add_argument("--rate", type=float, default=300.0, metavar="HZ", help="simulation rate, Hz (default 300)")
+    p.add_argument("--plot", metavar="PNG", help="also draw both sensors' frame heights along one clean and the stubble line")
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)
@@ -65,6 +66,9 @@ def run(args) -> int:
         "surfaces": [_surface_obj(r) for r in results],
         "paper": PAPER,
     }
+    if args.plot:
+        _plot(results, args.plot)
+        obj["plot"] = args.plot
     emit(args, obj, _text(obj))
     return 0
 
@@ -74,7 +78,8 @@ def _surface_obj(r) -> dict:
     return {
         "surface": r.surface,
         "lines": [{"line": line.line, "stubble": line.stubble, "sd_m": line.sd_m, "mean_m": line.mean_m,
-                   "wheel_airborne_fraction": line.wheel_airborne_fraction} for line in r.lines],
+                   "wheel_airborne_fraction": line.wheel_airborne_fraction, "fused_sinkage_m": line.fused_sinkage_m}
+                  for line in r.lines],
         "clean_sd_max_m": r.clean_sd_m,
         "stubble_sd_m": stubble[0] if stubble else None,
         "sinkage_correction_m": r.sinkage_correction_m,
@@ -92,12 +97,14 @@ def _text(obj: dict) -> str:
         f"sensor test: wheel minus ultrasonic frame height; {s['lines']} clean lines per surface, "
         f"{s['length_m']:g} m at {s['speed_m_s']:g} m/s, seed {s['seed']}",
         "",
-        f"{'surface':<12} {'line':>4}  {'cover':<7} {'sd (mm)':>8} {'mean (mm)':>10} {'wheel airborne':>15}",
+        f"{'surface':<12} {'line':>4}  {'cover':<7} {'sd (mm)':>8} {'mean (mm)':>10} {'fused sinkage (mm)':>19} "
+        f"{'wheel airborne':>15}",
     ]
     for surf in obj["surfaces"]:
         for line in surf["lines"]:
             lines.append(f"{surf['surface']:<12} {line['line']:>4}  {'stubble' if line['stubble'] else 'clean':<7} "
-                         f"{_mm(line['sd_m']):>8} {_mm(line['mean_m']):>10} {100 * line['wheel_airborne_fraction']:>14.1f}%")
+                         f"{_mm(line['sd_m']):>8} {_mm(line['mean_m']):>10} {_mm(line['fused_sinkage_m']):>19} "
+                         f"{100 * line['wheel_airborne_fraction']:>14.1f}%")
     lines += [
         "",
         f"{'surface':<12} {'clean sd max':>13} {'stubble sd':>11} {'sinkage correction':>19} {'field sinkage':>14}   (mm)",
@@ -112,3 +119,25 @@ def _text(obj: dict) -> str:
         f"machine preset's correction {_mm(s['machine_sinkage_correction_m'])} mm",
     ]
     return "\n".join(lines)
+
+
+def _plot(results, path: str) -> None:
+    """One panel per surface: both sensors' frame height along line 1 and, if any, the stubble line."""
+    from ..report.figures import plt, save  # noqa: PLC0415 (matplotlib only when asked)
+
+    fig, axes = plt.subplots(len(results), 1, figsize=(9, 2.6 * len(results)), squeeze=False, sharex=True)
+    for ax, r in zip(axes[:, 0], results):
+        d = r.driven
+        rows = [0] + [line.line - 1 for line in r.lines if line.stubble]
+        for b, (c_w, c_u) in zip(rows, (("tab:blue", "tab:orange"), ("navy", "tab:red"))):
+            label = "stubble line" if r.lines[b].stubble else f"line {b + 1}"
+            ax.plot(d.x_m, d.wheel_m[b] * MM, color=c_w, lw=1.0, label=f"wheel, {label}")
+            ax.plot(d.x_m, d.ultrasonic_m[b] * MM, color=c_u, lw=0.8, alpha=0.8, label=f"ultrasonic, {label}")
+        ax.set_ylabel("frame height (mm)")
+        ax.set_title(f"{r.surface}: clean sd {r.clean_sd_m * MM:.1f} mm, sinkage correction "
+                     f"{r.sinkage_correction_m * MM:.1f} mm")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="lower left", fontsize=7, ncol=2)
+    axes[-1, 0].set_xlabel("wheel position along the line (m)")
+    fig.suptitle("Sensor test: pendulum wheel vs ultrasonic frame height")
+    save(fig, path)

@@ -15,13 +15,14 @@ calibration fitted to a simulated calibration run, exactly as in the field. To c
 the ultrasonic's frame-height record is re-indexed by the position it measured (its beam position
 ``lag`` seconds before the report) and interpolated at the wheel's positions. Per line the result is the
 standard deviation and the mean of ``wheel - ultrasonic``; the wheel's sinkage correction is the mean over
-the clean lines (the paper's mean correction factor).
+the clean lines (the paper's mean correction factor). Beside it, the on-line estimate of
+:mod:`subsoil.sensors.fusion` per line.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
@@ -29,11 +30,12 @@ from ..errors import ModelError
 from ..machine import Machine
 from ..plant.field import FieldParams
 from ..plant.terrain import FieldSurface, realise_field
+from .fusion import SinkageEstimator
 from .ultrasonic import UltrasonicSensor
 from .wheel import WheelSensor
 
-__all__ = ["LineResult", "SurfaceResult", "DrivenLines", "compare_sensors", "drive_sensors", "has_stubble",
-           "surface_lead_m"]
+__all__ = ["LineResult", "SurfaceResult", "DrivenLines", "compare_sensors", "drive_sensors", "fuse_sinkage",
+           "has_stubble", "surface_lead_m"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,7 @@ class LineResult:
     sd_m: float
     mean_m: float
     wheel_airborne_fraction: float
+    fused_sinkage_m: float  # on-line (gated Kalman) sinkage estimate, mean over the second half of the line
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,7 @@ class SurfaceResult:
     lines: tuple[LineResult, ...]
     sinkage_correction_m: float  # mean of wheel - ultrasonic over the clean lines
     configured_sinkage_m: float  # the field's mean sinkage (simulation truth)
+    driven: "DrivenLines | None" = dc_field(default=None, compare=False, repr=False)  # the traces
 
     @property
     def clean_sd_m(self) -> float:
@@ -183,6 +187,8 @@ def compare_sensors(
     driven = drive_sensors(machine, field, surface, length_m=length_m, speed_m_s=speed_m_s, rate_hz=rate_hz,
                            rng=rng, settle_m=settle_m)
     diff = driven.wheel_m - driven.ultrasonic_m
+    fused = fuse_sinkage(machine, driven)
+    second_half = driven.x_m >= 0.5 * (driven.x_m[0] + driven.x_m[-1])
     results = [
         LineResult(
             line=b + 1,
@@ -190,6 +196,7 @@ def compare_sensors(
             sd_m=float(np.std(diff[b])),
             mean_m=float(np.mean(diff[b])),
             wheel_airborne_fraction=float(driven.airborne_fraction[b]),
+            fused_sinkage_m=float(fused[b, second_half].mean()),
         )
         for b in range(surface.batch)
     ]
@@ -199,4 +206,20 @@ def compare_sensors(
         lines=tuple(results),
         sinkage_correction_m=float(np.mean(clean)),
         configured_sinkage_m=field.contact.sinkage,
+        driven=driven,
     )
+
+
+def fuse_sinkage(machine: Machine, driven: DrivenLines) -> np.ndarray:
+    """Run the on-line sinkage estimator along the driven lines; (batch, m) estimates (m).
+
+    Starts from the machine preset's mean correction, as the real-time loop would.
+    """
+    est = SinkageEstimator(machine.sinkage_fusion)
+    batch, m = driven.wheel_m.shape
+    state = est.initial_state(batch, machine.wheel_sensor.sinkage_correction)
+    out = np.empty((batch, m))
+    steps = np.diff(driven.x_m, prepend=driven.x_m[0] - (driven.x_m[1] - driven.x_m[0]))
+    for k in range(m):
+        state, out[:, k], _ = est.step(state, driven.wheel_m[:, k], driven.ultrasonic_m[:, k], float(steps[k]))
+    return out

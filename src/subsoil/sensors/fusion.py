@@ -14,10 +14,12 @@ The disagreement ``e`` (frame motion between the two sensors' passages, beam vs 
 correlated over a length l, so samples closer than l carry less than independent information; inflating
 the per-sample variance by ``l/dx`` keeps the filter from over-trusting a fast-sampled record.
 
-Gating: an innovation ``nu = d - s`` with ``nu^2 > g^2 (P + r^2)`` is rejected (no update, P keeps
-growing, so a real change of sinkage is accepted again once P has grown enough or immediately when it is
-within the gate). The gate uses the single-sample spread r^2, not the inflated R: an echo is an outlier
-however long it lasts. Standard linear Kalman update otherwise::
+Gating, one-sided: with the single-sample spread ``sigma = sqrt(P + r^2)`` (not the inflated R: an echo
+is an outlier however long it lasts), an innovation ``nu = d - s`` is accepted only if
+``-gate sigma <= nu <= gate_echo sigma``. Echoes only ever push ``d`` up, so the upper gate is the tight
+one; it trims the upper tail of clean samples too (a bias of about ``-sigma phi(g)/Phi(g)``, under 1 mm
+here). A rejected sample is not used (P keeps growing, so a real change of sinkage widens the gate until
+it is accepted). Standard linear Kalman update otherwise::
 
     K = P / (P + R);   s += K nu;   P *= 1 - K
 """

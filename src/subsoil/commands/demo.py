@@ -1,34 +1,39 @@
-"""``subsoil demo``: the main job on the built-in simulated tractor and field, written as a report."""
+"""``subsoil demo``: the main job on the built-in simulated tractor and fields, written as a report."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 from ._common import add_json, add_preset, emit, progress
 
 
 def register(sub) -> None:
-    p = sub.add_parser("demo", help="the main job on the simulated tractor and fields, as a report")
+    p = sub.add_parser("demo", help="the whole chain on the simulated tractor and fields, as a report")
     add_preset(p)
     p.add_argument("--out", default="out/demo", metavar="DIR", help="report folder (default out/demo)")
+    p.add_argument("--runs", type=int, default=None, metavar="N", help="random fields per trial (default 20)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="repeat a demo (default: fresh, printed)")
     add_json(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from .model import model_summary
-    from ..report.figures import bode_compare
+    from ..errors import DataError
+    from ..report.demo import run_demo
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    progress(args, "[1] combined tractor + hitch model and its reduction")
-    obj, text, a = model_summary(args.preset)
-    bode_compare({"full model (eq. 4)": a.full, "reduced GT (eq. 5)": a.reduced}, out / "model_bode.png",
-                 mark_hz=a.band_max_hz, title="Hitch command to tool height")
-    report = out / "report.md"
-    report.write_text("\n".join([
-        "# subsoil demo report", "",
-        "## 1. The machine model", "", "```", text, "```", "", "![Bode diagram](model_bode.png)", "",
-    ]))
-    emit(args, {"report": str(report), "model": obj}, f"{text}\n\nreport: {report}")
+    if args.runs is not None and args.runs < 1:
+        raise DataError(f"--runs must be at least 1, got {args.runs}")
+    last = {}
+
+    def show(message: str) -> None:
+        # simulation percentages come often: print one every 25 %
+        if message.strip().endswith("%"):
+            name, pct = message.rsplit(":", 1)
+            step = int(float(pct.strip(" %")) // 25)
+            if last.get(name) == step:
+                return
+            last[name] = step
+        progress(args, message)
+
+    result = run_demo(args.out, preset=args.preset, runs=args.runs, seed=args.seed, progress=show)
+    text = result.report.read_text()
+    emit(args, {"report": str(result.report), **result.summary}, f"{text}\nreport: {result.report}")
     return 0

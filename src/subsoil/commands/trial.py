@@ -25,7 +25,7 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def check_trial_args(speed: float, length: float, runs: int | None) -> None:
+def check_trial_args(speed: float, length: float, runs: int | None, settle_time_s: float) -> None:
     """The one place trial-like commands validate their numbers."""
     if not (math.isfinite(speed) and speed > 0):
         raise DataError(f"--speed must be a positive speed in m/s, got {speed:g}")
@@ -33,6 +33,8 @@ def check_trial_args(speed: float, length: float, runs: int | None) -> None:
         raise DataError(f"--length must be a positive length in m, got {length:g}")
     if runs is not None and runs < 1:
         raise DataError(f"--runs must be at least 1, got {runs}")
+    if length / speed <= settle_time_s:
+        raise DataError(f"pass too short: {length / speed:.1f} s of driving, the first {settle_time_s:g} s are not scored")
 
 
 def format_summary(summary: dict, title: str) -> str:
@@ -52,10 +54,10 @@ def run(args) -> int:
     from ..sim.settings import load_sim_settings
     from ..sim.trials import run_trial
 
-    check_trial_args(args.speed, args.length, args.runs)
+    settings = load_sim_settings()
+    check_trial_args(args.speed, args.length, args.runs, settings.settle_time)
     machine = load_machine(args.preset)
     field = load_field(args.field)
-    settings = load_sim_settings()
     controller, label = controller_from_arg(args.controller, machine, settings)
     result = run_trial(machine, field, controller, speed_m_s=args.speed, length_m=args.length, runs=args.runs,
                        seed=args.seed, sensor=args.sensor, settings=settings,

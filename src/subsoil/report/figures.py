@@ -76,3 +76,30 @@ def pass_figure(result, i: int, settings, path: str | Path, *, title: str = "") 
     for a in axes:
         a.grid(True, alpha=0.3)
     return save(fig, path)
+
+
+def ranges_figure(measured: dict, true: dict, path: str | Path, *, paper: dict | None = None, title: str = "") -> Path:
+    """Depth range per controller over the random fields: measured and true side by side, paper marked."""
+    labels = list(measured)
+    pos = np.arange(len(labels))
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for offset, data, colour, name in ((-0.18, measured, "tab:orange", "measured (wheel)"),
+                                       (0.18, true, "tab:blue", "true tine depth")):
+        bp = ax.boxplot([1e3 * np.asarray(data[k]) for k in labels], positions=pos + offset, widths=0.3,
+                        patch_artist=True, whis=(10, 90), showfliers=False)
+        for box in bp["boxes"]:
+            box.set_facecolor(colour)
+            box.set_alpha(0.6)
+        ax.plot([], [], color=colour, lw=6, alpha=0.6, label=name)
+    for k, v in (paper or {}).items():
+        if k in labels:
+            i = labels.index(k)
+            ax.plot([i - 0.4, i + 0.4], [1e3 * v, 1e3 * v], color="k", lw=2)
+    if paper:
+        ax.plot([], [], color="k", lw=2, label="paper")
+    ax.set_xticks(pos, labels)
+    ax.set_ylabel("depth range (mm)")
+    ax.set_title(title)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend()
+    return save(fig, path)

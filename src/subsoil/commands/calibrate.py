@@ -1,0 +1,58 @@
+"""``subsoil calibrate``: fit a field preset's surface roughness to the paper's uncontrolled figures."""
+
+from __future__ import annotations
+
+from ._common import add_json, add_preset, emit, progress
+
+
+def register(sub) -> None:
+    p = sub.add_parser("calibrate", help="fit a field's surface to the paper's uncontrolled figures")
+    p.add_argument("--trial", default="field-a", help="trial of presets/trials/paper.toml (default field-a)")
+    p.add_argument("--runs", type=int, default=20, metavar="N", help="random fields per evaluation (default 20)")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="common random numbers (default fresh)")
+    p.add_argument("--max-evaluations", type=int, default=24, metavar="K")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--out", metavar="FILE.toml", help="write the calibrated field preset here")
+    out.add_argument("--write", action="store_true", help="rewrite the shipped field preset in place")
+    add_preset(p)
+    add_json(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import shutil
+    from importlib import resources
+
+    from ..errors import DataError
+    from ..machine import load_machine
+    from ..plant.field import load_field
+    from ..sim.calibrate import calibrate_surface, write_surface_fit
+    from ..sim.paper import load_paper_trials
+    from ..sim.trials import fresh_seed
+
+    trials = load_paper_trials()
+    if args.trial not in trials:
+        raise DataError(f"unknown trial {args.trial!r} (available: {', '.join(trials)})")
+    if args.runs < 1 or args.max_evaluations < 1:
+        raise DataError("--runs and --max-evaluations must be at least 1")
+    trial = trials[args.trial]
+    seed = fresh_seed() if args.seed is None else args.seed
+    progress(args, f"calibrating {trial.field} on {', '.join(trial.calibration_targets())} (seed {seed})")
+    fit = calibrate_surface(load_machine(args.preset), load_field(trial.field), trial, runs=args.runs, seed=seed,
+                            max_evaluations=args.max_evaluations, progress=lambda m: progress(args, m))
+    target = None
+    if args.write or args.out:
+        shipped = resources.files("subsoil") / "presets" / "fields" / f"{trial.field}.toml"
+        target = str(shipped) if args.write else args.out
+        if args.out:
+            shutil.copyfile(str(shipped), args.out)
+        write_surface_fit(target, fit)
+    obj = {"trial": fit.trial, "parameters": fit.values, "targets_m": fit.targets, "achieved_m": fit.achieved,
+           "evaluations": fit.evaluations, "runs": fit.runs, "seed": fit.seed, "written": target}
+    lines = [f"trial {fit.trial}: " + ", ".join(f"{k} = {v:.4g}" for k, v in fit.values.items())
+             + f" ({fit.evaluations} evaluations, {fit.runs} fields, seed {fit.seed})"]
+    lines += [f"  {m}: target {1e3 * v:.1f} mm, achieved {1e3 * fit.achieved[m]:.1f} mm" for m, v in fit.targets.items()]
+    if target:
+        lines.append(f"written: {target}")
+    emit(args, obj, "\n".join(lines))
+    return 0

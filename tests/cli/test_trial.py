@@ -1,0 +1,32 @@
+import json
+
+import pytest
+
+from subsoil.cli import main
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--field", "moon"], "unknown field preset 'moon'"),
+    (["--speed", "-0.5"], "--speed must be a positive speed in m/s, got -0.5"),
+    (["--runs", "0"], "--runs must be at least 1, got 0"),
+    (["--length", "nan"], "--length must be a positive length in m, got nan"),
+    (["--length", "2", "--runs", "1"], "pass too short: 4.0 s of driving, the first 5 s are not scored"),
+    (["--controller", "fuzzy"], "--controller: 'fuzzy' is neither none, p, lead, pid, pidf nor a controller JSON file"),
+])
+def test_bad_trial_arguments(capsys, args, message):
+    assert main(["trial", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("subsoil trial: error: ") and message in err
+
+
+def test_trial_json_contract(capsys, tmp_path):
+    png = tmp_path / "pass.png"
+    assert main(["trial", "--field", "field-b", "--speed", "1.5", "--length", "15", "--runs", "2", "--seed", "3",
+                 "--controller", "p", "--json", "--plot", str(png)]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    for key in ("range_m", "robust_range_m", "std_m", "range_low_m", "range_high_m"):
+        for basis in ("true", "measured"):
+            s = obj[key][basis]
+            assert s["p10"] <= s["median"] <= s["p90"]
+    assert obj["seed"] == 3 and obj["runs"] == 2
+    assert png.stat().st_size > 20_000

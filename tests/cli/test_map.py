@@ -1,0 +1,83 @@
+"""``subsoil map LOG``: run logs and CSV logs to products; bad data warned about; unreadable files exit 2."""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "compaction"))
+from compaction_helpers import small_settings, synthetic_lines  # noqa: E402
+
+from subsoil.cli import main  # noqa: E402
+from subsoil.compaction.survey import realise_truth, simulate_records, write_survey_log  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def log_path(tmp_path_factory):
+    d = tmp_path_factory.mktemp("maplog")
+    s = small_settings()
+    truth = realise_truth(s, rng=np.random.default_rng(11))
+    rec = simulate_records(s, truth, synthetic_lines(s.survey), rng=np.random.default_rng(12), controller_json=None)
+    write_survey_log(d / "run.sqlite", rec)
+    return d / "run.sqlite"
+
+
+def test_map_json(capsys, log_path, tmp_path):
+    out = tmp_path / "m"
+    assert main(["map", str(log_path), "--out", str(out), "--resolution", "2", "--reference-depth", "0.15", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["crs"] == "EPSG:32631" and obj["method"] == "ordinary kriging"
+    assert obj["model"]["illustrative"] is True and obj["model"]["source"] == "illustrative"
+    assert obj["counts"]["depth_checks"] == 20 and obj["warnings"] == []
+    assert {Path(p).name for p in obj["outputs"].values()} == {"samples.gpkg", "samples.csv", "bulk_density.tif",
+                                                               "bulk_density.png"}
+    assert 1.2 < obj["grid"]["bulk_density_mean"] < 1.8
+
+
+def test_map_text_says_illustrative(capsys, log_path, tmp_path):
+    assert main(["map", str(log_path), "--out", str(tmp_path / "m"), "--resolution", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "draught model: ILLUSTRATIVE coefficients (not calibrated)" in out
+    assert "ordinary kriging" in out
+
+
+def test_csv_log_with_bad_rows_is_mapped_with_a_warning(capsys, tmp_path):
+    p = tmp_path / "other.csv"
+    rng = np.random.default_rng(0)
+    with p.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "lat_deg", "lon_deg", "depth_m", "draught_n", "moisture_pct"])
+        for i in range(400):
+            t = 0.1 * i
+            line, k = divmod(i, 100)
+            lat = 50.86 + line * 6 / 111_200  # 6 m line spacing
+            lon = 4.68 + (k if line % 2 == 0 else 99 - k) * 0.15 / 70_200
+            draught = "nan" if i in (5, 6) else f"{2500 + 100 * rng.standard_normal():.1f}"
+            w.writerow([f"{t + line * 20:.1f}", f"{lat:.9f}", f"{lon:.9f}", "0.15", draught, "15"])
+        w.writerow(["bad", "row"])
+    assert main(["map", str(p), "--out", str(tmp_path / "m"), "--json"]) == 0
+    cap = capsys.readouterr()
+    obj = json.loads(cap.out)
+    assert obj["counts"]["malformed_rows"] == 1 and obj["counts"]["nan_values"] == 2
+    assert "subsoil map: warning: skipped 3 bad records (1 malformed CSV rows, 2 samples with NaN values)" in cap.err
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "no such log file"),
+    (b"\x00\x01\x02binary", "neither a subsoil run log nor a CSV log"),
+    (b"x,y\n1,2\n", "CSV log lacks column 't_s' (needs t_s, lat_deg, lon_deg, depth_m, draught_n, moisture_pct)"),
+])
+def test_unreadable(capsys, tmp_path, content, message):
+    p = tmp_path / "log.bin"
+    if content is not None:
+        p.write_bytes(content)
+    assert main(["map", str(p), "--out", str(tmp_path / "m")]) == 2
+    assert capsys.readouterr().err.strip() == f"subsoil map: error: {p}: {message}"
+
+
+def test_bad_options(capsys, log_path, tmp_path):
+    assert main(["map", str(log_path), "--resolution", "0", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == "subsoil map: error: --resolution must be > 0 m, got 0"

@@ -1,0 +1,87 @@
+"""``subsoil survey``: a small --compare run end to end, and bad input as one-line errors."""
+
+import json
+import re
+from importlib import resources
+
+import pytest
+
+from subsoil.cli import main
+from subsoil.runlog import RunLogReader
+
+
+def _small_preset(tmp_path, length=20.0, lines=2, width=12.0):
+    text = (resources.files("subsoil") / "presets" / "compaction" / "survey.toml").read_text()
+    text = re.sub(r"field_length = \{ value = [0-9.]+", f"field_length = {{ value = {length}", text)
+    text = re.sub(r"field_width = \{ value = [0-9.]+", f"field_width = {{ value = {width}", text)
+    text = re.sub(r"\nlines = \{ value = [0-9]+", f"\nlines = {{ value = {lines}", text)
+    p = tmp_path / "small.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    d = tmp_path_factory.mktemp("survey")
+    preset = _small_preset(d)
+    out = d / "out"
+    import io
+    import contextlib
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["survey", "--settings", str(preset), "--compare", "--out", str(out), "--resolution", "2",
+                   "--seed", "3", "--json"])
+    return rc, json.loads(buf.getvalue()), out
+
+
+def test_compare_json(compared):
+    rc, obj, out = compared
+    assert rc == 0
+    assert set(obj["rmse"]) >= {"depth_ignored", "depth_corrected", "controlled"}
+    assert all(isinstance(obj["rmse"][k], float) and obj["rmse"][k] > 0 for k in ("depth_ignored", "depth_corrected",
+                                                                                 "controlled", "noise_free"))
+    # ignoring the depth of an uncontrolled tine is far worse than either use of the measured depth
+    assert obj["rmse"]["depth_ignored"] > 2 * max(obj["rmse"]["depth_corrected"], obj["rmse"]["controlled"])
+    assert obj["controller"] == "pidf" and obj["illustrative"] is True
+    assert obj["points"]["controlled"] > 200
+    for case in ("depth_ignored", "depth_corrected", "controlled"):
+        for kind in ("gpkg", "geotiff", "png", "csv"):
+            assert (out / case).exists() and obj["outputs"][case][kind].startswith(str(out))
+
+
+def test_survey_log_is_a_run_log(compared):
+    _rc, obj, _out = compared
+    with RunLogReader(obj["outputs"]["log_controlled"]) as log:
+        assert log.meta["metadata"]["kind"] == "compaction-survey"
+        assert log.meta["controller"]["type"] == "pidf"
+        cyc = log.cycles()
+        nmea = log.nmea()
+        kinds = {e["kind"] for e in log.events()}
+    assert len(cyc["t_s"]) == len(nmea) // 2  # one GGA and one RMC per 10 Hz record
+    assert nmea[0][1].startswith("$GNGGA") and nmea[1][1].startswith("$GNRMC")
+    assert {"line", "depth_check"} <= kinds
+    assert set(cyc["mode"]) == {"auto"}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--lines", "0"], "subsoil survey: error: --lines must be >= 1, got 0"),
+    (["--lines", "20", "--spacing", "6"], "subsoil survey: error: 20 lines at 6 m spacing (114 m) do not fit the "
+                                          "60 m wide field"),
+    (["--spacing", "-1"], "subsoil survey: error: --spacing must be > 0 m, got -1"),
+    (["--compare", "--controller", "none"], "subsoil survey: error: --compare needs a controller for case (c): "
+                                            "give --controller FILE or leave it out"),
+    (["--controller", "/nonexistent/c.json"], "subsoil survey: error: /nonexistent/c.json: No such file or directory"),
+    (["--settings", "/nonexistent/s.toml"], "subsoil survey: error: /nonexistent/s.toml: no such settings file"),
+])
+def test_bad_input(capsys, tmp_path, argv, message):
+    assert main(["survey", "--out", str(tmp_path / "o")] + argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == message
+
+
+def test_bad_controller_json(capsys, tmp_path):
+    p = tmp_path / "c.json"
+    p.write_text("{not json")
+    assert main(["survey", "--controller", str(p), "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.startswith(f"subsoil survey: error: {p}: not valid JSON")

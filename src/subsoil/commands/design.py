@@ -56,12 +56,8 @@ def _text(obj: dict) -> str:
     if obj["type"] == "none":
         lines.append(f"holds v_nominal = {obj['operating_point']['v_nominal']:g} V")
         return "\n".join(lines)
-    cont = obj["continuous"]
-    if len(cont["num"]) > len(cont["den"]):  # ideal PID: improper, which lti.from_json refuses
-        nums = " ".join(f"{v:.4g}" for v in cont["num"])
-        lines.append(f"C(s) = ({nums}) / s  V/m  (ideal PID, improper)")
-    else:
-        lines.append(f"C(s) = {lti.factored(lti.from_json(cont))}  V/m")
+    improper = len(obj["continuous"]["num"]) > len(obj["continuous"]["den"])
+    lines.append(f"C(s) = {obj['continuous_factored']}  V/m" + ("  (ideal PID: improper)" if improper else ""))
     lines.append(f"C(z) = {lti.factored(lti.from_json(obj['discrete']))}")
     if "gains" in obj:
         g = obj["gains"]

@@ -25,7 +25,7 @@ from .discretise import METHODS, discretise
 from .specs import Specs, overshoot_from_zeta
 from .verify import closed_loop, discrete_loop, margins, step_metrics
 
-__all__ = ["design_controller", "no_controller", "ALL_TYPES"]
+__all__ = ["design_controller", "no_controller", "continuous_tf", "ALL_TYPES"]
 
 ALL_TYPES = KINDS + ("none",)
 _METRIC_KEYS = ("settling_time_s", "overshoot_pct", "steady_state_error", "rise_time_s", "stable")
@@ -33,6 +33,12 @@ _METRIC_KEYS = ("settling_time_s", "overshoot_pct", "steady_state_error", "rise_
 
 def _metrics(m: dict) -> dict:
     return {k: m[k] for k in _METRIC_KEYS}
+
+
+def continuous_tf(obj: dict) -> control.TransferFunction:
+    """``C(s)`` of a controller JSON, also for the ideal PID whose improper ``C(s)`` lti.from_json refuses."""
+    cont = obj["continuous"]
+    return control.tf([float(v) for v in cont["num"]], [float(v) for v in cont["den"]])
 
 
 def _limits(limits, v_nominal) -> tuple[dict, float]:
@@ -129,6 +135,7 @@ def to_controller_json(d: Design, g, *, fs: float, method: str, limits: dict, v_
     obj = {
         "type": d.kind,
         "continuous": lti.to_json(d.controller, input="m", output="V", meta=meta),
+        "continuous_factored": lti.factored(d.controller),
         "discrete": lti.to_json(cz, input="m", output="V", meta={**meta, "method": method}),
         "fs": float(fs),
         "method": method,

@@ -90,7 +90,7 @@ def damping_crossing(sys, zeta: float) -> tuple[complex, float]:
     if best is None:
         raise SpecError(f"the root locus never reaches damping {zeta:g}")
     s, k = best
-    closed = np.atleast_1d(control.poles(control.feedback(k * tf, 1)))
-    if np.min(np.abs(closed - s)) > 1e-6 * abs(s):  # a branch of the locus must pass through s
+    loci, _ = locus(tf, [k])  # python-control's locus at that gain must pass through s
+    if np.min(np.abs(loci[0] - s)) > 1e-6 * abs(s):
         raise SpecError(f"the root locus never reaches damping {zeta:g}")
     return s, k

@@ -19,23 +19,34 @@ def soil():
     return build(SoilParams, tomllib.loads(text.decode())["soil"], where="survey", section="soil")
 
 
-def test_point_statistics(soil):
-    # many independent realisations at two distant points: mean and sd of the preset
-    rng = np.random.default_rng(0)
-    rho, w = realise_soil(soil, np.array([0.0, 500.0]), batch=400, rng=rng)
-    # standard error of a mean of 800 draws: sd/sqrt(800) ~ 0.003 Mg m^-3; 4 sigma
-    assert rho.mean() == pytest.approx(soil.bulk_density_mean, abs=4 * soil.bulk_density_sd / np.sqrt(800))
+@pytest.fixture(scope="module")
+def long_lines(soil):
+    # four 4 km passes: 200 correlation lengths each, one GSTools call per row
+    x = np.arange(0.0, 4000.0, 1.0)
+    rho, w = realise_soil(soil, x, batch=4, rng=np.random.default_rng(0))
+    return x, rho, w
+
+
+def test_point_statistics(soil, long_lines):
+    _x, rho, w = long_lines
+    # variance of a 1-D spatial mean over length T with integral scale L: sd^2 * 2 L / T (T = 16 km)
+    se = soil.bulk_density_sd * np.sqrt(2 * soil.bulk_density_corr_length / 16000.0)
+    assert rho.mean() == pytest.approx(soil.bulk_density_mean, abs=4 * se)
     assert rho.std() == pytest.approx(soil.bulk_density_sd, rel=0.12)
-    assert w.mean() == pytest.approx(soil.moisture_mean, abs=4 * soil.moisture_sd / np.sqrt(800))
+    se_w = soil.moisture_sd * np.sqrt(2 * soil.moisture_corr_length / 16000.0)
+    assert w.mean() == pytest.approx(soil.moisture_mean, abs=4 * se_w)
 
 
-def test_correlation_length(soil):
+def test_correlation_length(soil, long_lines):
     # Gaussian covariance with integral scale L: rho(r) = exp(-pi/4 (r/L)^2); at r = L -> 0.456
-    rng = np.random.default_rng(1)
-    L = soil.bulk_density_corr_length
-    rho, _ = realise_soil(soil, np.array([0.0, L]), batch=600, rng=rng)
-    r = np.corrcoef(rho[:, 0], rho[:, 1])[0, 1]
+    _x, rho, _w = long_lines
+    lag = int(soil.bulk_density_corr_length)  # 1 m spacing
+    a = (rho - rho.mean(axis=1, keepdims=True))
+    r = np.sum(a[:, :-lag] * a[:, lag:]) / np.sqrt(np.sum(a[:, :-lag] ** 2) * np.sum(a[:, lag:] ** 2))
     assert r == pytest.approx(np.exp(-np.pi / 4), abs=0.1)
+    # and the rows are independent realisations
+    # (4000 m / 20 m gives ~100 independent pieces: sd of r ~0.1, so 3.5 sigma)
+    assert abs(np.corrcoef(rho[0], rho[1])[0, 1]) < 0.35
 
 
 def test_2d_and_grid_shapes(soil):

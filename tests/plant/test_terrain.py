@@ -79,7 +79,7 @@ def test_clod_heights_respect_truncation_and_median():
 
 def test_stubble_stalks_and_residue_cover():
     base = _clean()
-    stalks_only = dataclasses.replace(load_field("field-a").stubble, residue_cover=0.0)
+    stalks_only = dataclasses.replace(load_field("field-a").stubble, residue_cover=0.0, row_spacing=0.0)
     surf = realise_field(dataclasses.replace(base, stubble=stalks_only), 500.0, batch=4,
                          rng=np.random.default_rng(8))
     rate = stalks_only.plants_per_m2 * stalks_only.line_width
@@ -91,6 +91,25 @@ def test_stubble_stalks_and_residue_cover():
                          rng=np.random.default_rng(9))
     assert (surf.stubble > 0).mean() == pytest.approx(0.3, abs=0.03)
     assert surf.stubble[surf.stubble > 0].mean() == pytest.approx(0.02, rel=0.05)
+
+
+def test_stubble_rows_are_crossed_every_row_spacing():
+    base = _clean()
+    rowed = dataclasses.replace(load_field("field-a").stubble, residue_cover=0.0, row_spacing=0.75,
+                                stalk_height_sd=0.0)
+    surf = realise_field(dataclasses.replace(base, stubble=rowed), 300.0, batch=1, rng=np.random.default_rng(14))
+    seen = surf.x[surf.stubble[0] > 0]
+    # every stalk stands within a stalk diameter (+ half a sample) of a row line k * 0.75 m + offset
+    phase = np.angle(np.mean(np.exp(2j * np.pi * seen / rowed.row_spacing))) / (2 * np.pi) * rowed.row_spacing
+    off = (seen - phase + rowed.row_spacing / 2) % rowed.row_spacing - rowed.row_spacing / 2
+    assert np.max(np.abs(off)) <= 1.5 * rowed.stalk_diameter + surf.dx
+    # crossings hold Poisson(plants_per_m2 * row_spacing * line_width) stalks: the share of crossings
+    # with none is exp(-mean)
+    k = np.arange(math.ceil((surf.x[0] - phase) / rowed.row_spacing) + 1, math.floor((surf.x[-1] - phase) / rowed.row_spacing))
+    crossings = phase + rowed.row_spacing * k
+    occupied = np.array([np.any(np.abs(seen - c) < 2 * rowed.stalk_diameter) for c in crossings])
+    mean = rowed.plants_per_m2 * rowed.row_spacing * rowed.line_width
+    assert 1 - occupied.mean() == pytest.approx(np.exp(-mean), abs=0.06)
 
 
 def test_ruts_only_lower_the_tyre_tracks_and_steps_raise_both():

@@ -79,6 +79,7 @@ class StubbleParams:
     """Section ``[stubble]``: stubble stalks and flat residue on the sensor line."""
 
     plants_per_m2: float = param("1/m^2", ge=0, doc="standing stalks per square metre")
+    row_spacing: float = param("m", ge=0, doc="crop row spacing, the line crossing the rows; 0: no rows (Poisson)")
     line_width: float = param("m", gt=0, doc="width of the strip a sensor sees (ultrasonic footprint)")
     stalk_height_mean: float = param("m", gt=0)
     stalk_height_sd: float = param("m", ge=0)
@@ -122,7 +123,7 @@ class ContactParams:
 #: Defaults of the optional sections: features absent.
 NO_CLODS = ClodParams(density=0.0, height_median=0.01, height_gsd=1.0, height_max=0.01, length_per_height=1.0)
 NO_STUBBLE = StubbleParams(
-    plants_per_m2=0.0, line_width=0.1, stalk_height_mean=0.1, stalk_height_sd=0.0, stalk_diameter=0.02,
+    plants_per_m2=0.0, row_spacing=0.0, line_width=0.1, stalk_height_mean=0.1, stalk_height_sd=0.0, stalk_diameter=0.02,
     residue_cover=0.0, residue_thickness=0.0, residue_patch_length=0.1, crushability=1.0,
 )
 NO_RUTS = RutParams(density=0.0, length_mean=1.0, depth_mean=0.0, edge_length=0.1)

@@ -153,13 +153,36 @@ def _clods(p: ClodParams, x: np.ndarray, batch: int, rng: np.random.Generator) -
     return layer
 
 
+def _row_crossings(p: StubbleParams, x0: float, x1: float, batch: int, rng: np.random.Generator):
+    """Stalks where the sensor strip crosses the crop rows at right angles.
+
+    Rows every ``row_spacing`` from a random offset per field; in each crossing the strip covers
+    ``line_width`` of the row, whose plants are ``1 / (plants_per_m2 row_spacing)`` apart, so the count is
+    Poisson with mean ``plants_per_m2 row_spacing line_width`` (the same stalks per metre as without
+    rows). Each stalk stands within a stalk diameter of the row centre line.
+    """
+    offsets = rng.uniform(0.0, p.row_spacing, size=batch)
+    n_rows = int(math.floor((x1 - x0) / p.row_spacing)) + 1
+    row_x = x0 + offsets[:, None] + p.row_spacing * np.arange(n_rows)[None, :]  # (batch, n_rows)
+    counts = rng.poisson(p.plants_per_m2 * p.row_spacing * p.line_width, size=row_x.shape)
+    counts[row_x > x1] = 0
+    rows = np.repeat(np.repeat(np.arange(batch), n_rows), counts.ravel())
+    centres = np.repeat(row_x.ravel(), counts.ravel())
+    centres = centres + rng.uniform(-p.stalk_diameter, p.stalk_diameter, size=centres.size)
+    keep = (centres >= x0) & (centres <= x1)
+    return rows[keep], centres[keep]
+
+
 def _stubble(p: StubbleParams, x: np.ndarray, batch: int, rng: np.random.Generator) -> np.ndarray:
     """Standing stalks (flat tops of the stalk diameter) over flat residue patches."""
     layer = np.zeros((batch, x.size))
     dx = x[1] - x[0]
     stalks_per_m = p.plants_per_m2 * p.line_width  # stalks in the strip the sensors see
     if stalks_per_m > 0:
-        rows, centres = _poisson_positions(stalks_per_m, x[0], x[-1], batch, rng)
+        if p.row_spacing > 0:
+            rows, centres = _row_crossings(p, x[0], x[-1], batch, rng)
+        else:
+            rows, centres = _poisson_positions(stalks_per_m, x[0], x[-1], batch, rng)
         heights = np.clip(rng.normal(p.stalk_height_mean, p.stalk_height_sd, size=rows.size), 0.0, None)
         half = np.full(rows.size, 0.5 * p.stalk_diameter)
         _paint_max(layer, rows, centres, half, heights, np.ones_like, x[0], dx)

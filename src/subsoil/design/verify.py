@@ -86,13 +86,18 @@ def screen_step(num, den, horizon_s: float, *, threshold: float = 0.02, points: 
     ``T(s) = sum r_i / (s - p_i)`` with ``r_i = num(p_i) / den'(p_i)``, the unit step response is
     ``y(t) = sum r_i / p_i (exp(p_i t) - 1)``, evaluated on a grid dense up to ``horizon_s`` and
     geometric beyond it, out to eight time constants of the slowest pole. ``None`` if the loop is
-    unstable, not strictly proper, has repeated poles or no positive final value. The designs report
+    unstable, improper, has repeated poles or no positive final value (a biproper ``T`` adds its
+    feedthrough ``D`` to the step response). The designs report
     :func:`step_metrics` (python-control's ``step_info``); this only ranks candidates.
     """
     num = np.trim_zeros(np.atleast_1d(np.asarray(num, float)), "f")
     den = np.atleast_1d(np.asarray(den, float))
-    if num.size >= den.size:
+    if num.size > den.size:
         return None
+    feedthrough = 0.0
+    if num.size == den.size:  # biproper: T = D + (num - D den)/den, the step starts at D
+        feedthrough = num[0] / den[0]
+        num = (num - feedthrough * den)[1:]
     p = np.roots(den)
     if np.any(p.real >= 0):
         return None
@@ -105,7 +110,7 @@ def screen_step(num, den, horizon_s: float, *, threshold: float = 0.02, points: 
     t_end = max(8.0 / np.min(-p.real), 2.0 * horizon_s)
     t = np.concatenate([np.linspace(0.0, horizon_s, points), np.geomspace(horizon_s, t_end, 300)[1:]])
     w = r / p
-    yf = float(np.real(-np.sum(w)))
+    yf = float(np.real(-np.sum(w))) + feedthrough
     if not yf > 0:
         return None
     pt = np.outer(t, p)

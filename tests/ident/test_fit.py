@@ -55,9 +55,12 @@ def test_analytic_jacobian_matches_finite_differences(resid):
 def test_noise_free_recovery_needs_the_hold():
     frf = zoh_frf(GT, band=(0.05, 1.1))
     fit = fit_frf(frf, 0, 2, cost="nls")
-    # with the hold modelled, only the neglected aliases remain (< 1e-4 of |G| in the band)
-    np.testing.assert_allclose(np.sort(fit.poles.real), [-3.711, -1.417], rtol=2e-3)
-    assert fit.dc_gain == pytest.approx(0.197 / 5.259, rel=1e-3)
+    # the exact ZOH map: the continuous coefficients come back to round-off
+    np.testing.assert_allclose(fit.params, [0.197, 5.259, 5.128], rtol=1e-7)
+    # the half-sample-delay approximation drops the aliases (< 1e-4 of |G| for the hitch)
+    approx = fit_frf(frf, 0, 2, cost="nls", hold="zoh-approx")
+    np.testing.assert_allclose(np.sort(approx.poles.real), [-3.711, -1.417], rtol=2e-3)
+    assert approx.dc_gain == pytest.approx(0.197 / 5.259, rel=1e-3)
     biased = fit_frf(frf, 0, 2, cost="nls", hold="none")
     assert abs(np.sort(biased.poles.real)[0] + 3.711) > 0.05 * 3.711  # 6.6 deg of lag bends the fast pole
 
@@ -68,22 +71,24 @@ def test_ml_refuses_noise_free_data():
 
 
 def test_zero_integrator_and_delay_structures():
-    # relative degree 1 decays only as 1/w, so the aliases the hold model neglects are larger than for
-    # the hitch (relative degree 2): 1 % is what the approximation gives here, to 3 Hz at 30 Hz
     sys = control.tf([0.5, 1.5], [1, 5, 4])  # 0.5 (s + 3) / ((s + 1)(s + 4))
     fit = fit_frf(zoh_frf(sys), 1, 2, cost="nls")
-    np.testing.assert_allclose(fit.zeros.real, [-3.0], rtol=0.01)
-    np.testing.assert_allclose(np.sort(fit.poles.real), [-4.0, -1.0], rtol=0.01)
+    np.testing.assert_allclose(fit.zeros.real, [-3.0], rtol=1e-6)
+    np.testing.assert_allclose(np.sort(fit.poles.real), [-4.0, -1.0], rtol=1e-6)
+    # relative degree 1 decays only as 1/w, so the aliases the approximate hold drops are larger
+    # than for the hitch: about 1 % of the zero up to 3 Hz at 30 Hz
+    approx = fit_frf(zoh_frf(sys), 1, 2, cost="nls", hold="zoh-approx")
+    assert 1e-3 < abs(approx.zeros.real[0] / -3.0 - 1) < 0.02
 
     integ = control.tf([0.2], [1, 2, 0])  # 0.2 / (s (s + 2))
     fit = fit_frf(zoh_frf(integ), 0, 1, cost="nls", integrator=True)
-    np.testing.assert_allclose(fit.den, [1, 2, 0], atol=5e-3)
-    np.testing.assert_allclose(fit.num, [0.2], rtol=2e-3)
+    np.testing.assert_allclose(fit.den, [1, 2, 0], atol=1e-7)
+    np.testing.assert_allclose(fit.num, [0.2], rtol=1e-7)
     assert fit.dc_gain is None
 
     fit = fit_frf(zoh_frf(GT, delay_samples=3, band=(0.05, 1.1)), 0, 2, cost="nls", delay=True)
-    assert fit.delay_s == pytest.approx(3 / FS, abs=2e-3)
-    np.testing.assert_allclose(np.sort(fit.poles.real), [-3.711, -1.417], rtol=5e-3)
+    assert fit.delay_s == pytest.approx(3 / FS, abs=1e-6)
+    np.testing.assert_allclose(np.sort(fit.poles.real), np.sort(np.roots([1, 5.128, 5.259])), rtol=1e-6)
 
 
 @pytest.mark.parametrize("kw,exc,msg", [

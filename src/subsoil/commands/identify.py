@@ -33,8 +33,9 @@ def register(sub) -> None:
     p.add_argument("--cost", choices=("ml", "nls"), help="ml: errors-in-variables ML (default); nls: paper")
     p.add_argument("--integrator", action="store_true", help="model has a pure integrator 1/s")
     p.add_argument("--delay", action="store_true", help="fit a dead time as well")
-    p.add_argument("--hold", choices=("zoh", "none"), default="zoh",
-                   help="input reached the plant through a zero-order hold (default) or is continuous")
+    p.add_argument("--hold", choices=("zoh", "zoh-approx", "none"), default="zoh",
+                   help="u reached the plant through a zero-order hold: exact (default), as a half-sample "
+                        "delay and sinc (zoh-approx), or u is continuous (none)")
     p.add_argument("--out", metavar="model.json", help="write the model JSON that design and trial read")
     p.add_argument("--plot", metavar="bode.png", help="write the Bode figure of FRF and fit")
     add_json(p)

@@ -6,15 +6,18 @@ Model at the excited angular frequencies ``w_k`` (``s = j w``)::
     B(s) = b_0 + b_1 s + ... + b_nb s^nb,   A(s) = a_0 + ... + a_{na-1} s^{na-1} + s^na   (monic)
     H(s) = hold(s) / s^i                    (i = 1 with ``integrator``, else 0)
 
-**The hold.** The DAC holds each sample for ``Ts = 1/fs`` (zero-order hold), so the plant sees
-``u(t) = sum_n u[n] rect((t - n Ts)/Ts)``; at a line well below Nyquist the sampled output obeys
-``Y = G(j w) hold(j w) U`` with ``hold(j w) = exp(-j w Ts/2) sin(w Ts/2)/(w Ts/2)``. The terms this
-drops are the aliases ``G(j(w + m 2 pi fs))`` of a low-pass plant; for the hitch at 30 Hz they are
-below 1e-4 of ``|G|`` in the band. We fit a *continuous* model times this known factor (rather than a
-discrete model converted afterwards) because the user chooses the orders ``nb, na`` of the physical
-``G(s)`` (eq. 5 has ``nb = 0``), which a ZOH-discretised model does not keep. Ignoring the hold
-(``hold="none"``) adds ``w Ts/2`` of phase lag (6.6 deg at 1.1 Hz, 30 Hz) that the fit would bend
-the poles to explain.
+**The hold.** The DAC holds each sample for ``Ts = 1/fs`` (zero-order hold), so the plant sees a
+staircase and the sampled output obeys ``Y = G_d(e^{j w Ts}) U`` exactly, with ``G_d`` the ZOH image
+of ``G`` (:func:`zoh_response`: one matrix exponential per evaluation, every alias included). With
+``hold="zoh"`` (default) the refinement fits the *continuous* coefficients of ``G(s)`` through this
+exact map, so the poles carry no hold bias; we keep ``G(s)`` as the parameters (rather than fitting
+``G_d`` and converting with ``d2c``) because the user chooses the orders ``nb, na`` of the physical
+model (eq. 5 has ``nb = 0``), which a discrete model with its extra sampling zeros does not keep.
+``hold="zoh-approx"`` uses the classic ``hold(j w) = exp(-j w Ts/2) sin(w Ts/2)/(w Ts/2)`` factor
+instead (analytic Jacobian; it drops the aliases ``G(j(w + m 2 pi fs))``, below 1e-4 of ``|G|`` for
+the hitch, about 1 % of a pole for a relative-degree-1 model up to fs/10); the start always uses it.
+Ignoring the hold (``hold="none"``) leaves ``w Ts/2`` of phase lag (6.6 deg at 1.1 Hz, 30 Hz) that the
+fit would bend the poles to explain.
 
 **The start** (Levy 1959; Sanathanan & Koerner 1963): ``B H - G A`` is linear in the coefficients;
 minimise ``sum |W_k (B H - G A)|^2`` with ``W_k = 1 / |A_prev(s_k)|`` (and ``1/std(G_k)`` for the
@@ -44,10 +47,12 @@ the residuals over frequency at lags 1..L stays within its 95 % bound ``sqrt(3/F
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import control
 import numpy as np
+from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from ..errors import DataError, ModelError
@@ -56,14 +61,14 @@ from .frf import FRF
 __all__ = ["COSTS", "HOLDS", "FitResult", "hold_factor", "fit_frf", "levy_sk"]
 
 COSTS = ("ml", "nls")
-HOLDS = ("zoh", "none")
+HOLDS = ("zoh", "zoh-approx", "none")
 
 
 def hold_factor(omega: np.ndarray, fs: float, hold: str = "zoh") -> np.ndarray:
     """Frequency response of the DAC hold at ``omega`` rad/s (1 for ``hold="none"``)."""
     if hold == "none":
         return np.ones_like(omega, dtype=complex)
-    if hold != "zoh":
+    if hold not in ("zoh", "zoh-approx"):
         raise ModelError(f"hold must be one of {', '.join(HOLDS)}, got {hold!r}")
     half = omega / (2 * fs)
     return np.exp(-1j * half) * np.sinc(half / np.pi)  # np.sinc(x) = sin(pi x)/(pi x)
@@ -146,6 +151,8 @@ class _Problem:
     nb: int
     na: int
     delay: bool
+    #: exact zero-order hold: (omega rad/s, sample time s, w_s, integrator); None uses H
+    exact: tuple | None = None
 
     def split(self, th):
         b = th[: self.nb + 1]
@@ -155,6 +162,8 @@ class _Problem:
 
     def model(self, th):
         """Gm at the lines and its derivatives dGm/dtheta (F x n)."""
+        if self.exact is not None:
+            return self._model_exact(th)
         b, a, tau = self.split(th)
         xb = self.x[:, None] ** np.arange(self.nb + 1)
         xa = self.x[:, None] ** np.arange(self.na)
@@ -167,6 +176,55 @@ class _Problem:
         if self.delay:
             cols.append((-self.x * Gm)[:, None])
         return Gm, np.hstack(cols)
+
+
+    def _gm_exact(self, th):
+        omega, ts, w_s, integrator = self.exact
+        theta = th * _unscale_map(self.nb, self.na, self.delay, w_s)
+        b, a, tau = self.split(theta)
+        return zoh_response(b[::-1], np.concatenate([[1.0], a[::-1], [0.0] if integrator else []]), omega, ts) \
+            * np.exp(-1j * omega * tau)
+
+    def _model_exact(self, th):
+        # the exact ZOH image has no simple closed-form derivative in the coefficients: central
+        # differences in the scaled parameters (all of order one) are accurate to ~1e-10 here
+        Gm = self._gm_exact(th)
+        dG = np.empty((Gm.size, th.size), complex)
+        for i in range(th.size):
+            h = 1e-6 * max(1.0, abs(th[i]))
+            tp, tm = th.copy(), th.copy()
+            tp[i] += h
+            tm[i] -= h
+            dG[:, i] = (self._gm_exact(tp) - self._gm_exact(tm)) / (2 * h)
+        return Gm, dG
+
+
+def zoh_response(num: np.ndarray, den: np.ndarray, omega: np.ndarray, ts: float) -> np.ndarray:
+    """Exact frequency response of ``num/den`` (in s) behind a zero-order hold, sampled every ``ts``.
+
+    Controllable canonical state space ``(A, B, C, D)`` of the model; the hold gives
+    ``Phi = e^{A ts}`` and ``Gamma = int_0^ts e^{A t} dt B``, both from one matrix exponential of
+    ``[[A, B], [0, 0]] ts`` (the scipy ``lsim`` trick); then ``G_d(z) = C (z I - Phi)^-1 Gamma + D`` at
+    ``z = exp(j w ts)``. Unlike the half-sample-delay approximation this includes every alias.
+    """
+    num = np.atleast_1d(np.asarray(num, float))
+    den = np.atleast_1d(np.asarray(den, float))
+    num, den = num / den[0], den / den[0]
+    n = den.size - 1
+    num = np.concatenate([np.zeros(n + 1 - num.size), num])
+    d = num[0]
+    c = (num[1:] - d * den[1:])[::-1]  # C of the companion form below (lowest power first)
+    A = np.zeros((n, n))
+    A[:-1, 1:] = np.eye(n - 1)
+    A[-1, :] = -den[1:][::-1]
+    M = np.zeros((n + 1, n + 1))
+    M[:n, :n] = A
+    M[n - 1, n] = 1.0  # B = e_n
+    E = expm(M * ts)
+    phi, gamma = E[:n, :n], E[:n, n]
+    z = np.exp(1j * omega * ts)
+    sol = np.linalg.solve(z[:, None, None] * np.eye(n) - phi, np.broadcast_to(gamma, (z.size, n))[..., None])
+    return sol[..., 0] @ c + d
 
 
 def _stack(z):
@@ -304,6 +362,10 @@ def fit_frf(
         raise DataError("the data carry no noise between periods, so the ML cost has no weights; use --cost nls")
     pr = _Problem(x=1j * omega / w_s, H=H, G=frf.G, var_G=frf.var_G, U=frf.U, Y=frf.Y, var_U=frf.var_U,
                   var_Y=frf.var_Y, cov_YU=frf.cov_YU, nb=nb, na=na, delay=delay)
+    if hold == "zoh":  # the start uses the approximate hold H; the refinement the exact one
+        pr_fit = dataclasses.replace(pr, exact=(omega, 1.0 / frf.fs, w_s, integrator))
+    else:
+        pr_fit = pr
 
     if cost == "ml" and noisy:
         sd = np.sqrt(frf.var_G)
@@ -314,10 +376,10 @@ def fit_frf(
     if delay:
         th0 = np.append(th0, 0.0)
     resid = _ml_residual if cost == "ml" else _nls_residual
-    sol = least_squares(lambda t: resid(pr, t)[0], th0, jac=lambda t: resid(pr, t)[1], method="lm",
+    sol = least_squares(lambda t: resid(pr_fit, t)[0], th0, jac=lambda t: resid(pr_fit, t)[1], method="lm",
                         x_scale="jac", max_nfev=max_iterations * (n_theta + 1), xtol=1e-12, ftol=1e-12)
     th = sol.x
-    r, J = resid(pr, th)
+    r, J = resid(pr_fit, th)
     V = float(np.sum(r**2))
     P = frf.periods
 
@@ -367,7 +429,7 @@ def fit_frf(
         g = np.zeros(theta.size)
         g[0], g[nb + 1] = 1 / a[0], -b[0] / a[0] ** 2  # d(b0/a0)
         dc_std = float(np.sqrt(max(g @ cov @ g, 0)))
-    Gm, _ = pr.model(th)
+    Gm, _ = pr_fit.model(th)
     return FitResult(
         num=num, den=den, delay_s=float(theta[-1]) if delay else 0.0, nb=nb, na=na, integrator=integrator,
         hold=hold, cost_kind=cost, param_names=names, params=theta, param_std=std, covariance=cov, cost=V,

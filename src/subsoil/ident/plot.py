@@ -21,7 +21,7 @@ def plot_identification(result, path: str | Path, *, title: str | None = None) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from .fit import hold_factor  # noqa: PLC0415
+    from .fit import hold_factor, zoh_response  # noqa: PLC0415
 
     frf, fit = result.frf, result.fit
     f = frf.f_hz
@@ -29,7 +29,11 @@ def plot_identification(result, path: str | Path, *, title: str | None = None) -
     lo_f, hi_f = f.min(), f.max()
     dense = np.logspace(np.log10(lo_f / 3), np.log10(min(hi_f * 3, frf.fs / 2 * 0.9)), 400)
     w = 2 * np.pi * dense
-    Gm = np.asarray(fit.model(1j * w)).ravel() * hold_factor(w, frf.fs, fit.hold) * np.exp(-1j * w * fit.delay_s)
+    if fit.hold == "zoh":
+        Gm = zoh_response(fit.num, fit.den, w, 1.0 / frf.fs)
+    else:
+        Gm = np.asarray(fit.model(1j * w)).ravel() * hold_factor(w, frf.fs, fit.hold)
+    Gm = Gm * np.exp(-1j * w * fit.delay_s)
 
     def db(x):
         return 20 * np.log10(np.maximum(np.abs(x), 1e-300))

@@ -81,3 +81,20 @@ def test_unreadable(capsys, tmp_path, content, message):
 def test_bad_options(capsys, log_path, tmp_path):
     assert main(["map", str(log_path), "--resolution", "0", "--out", str(tmp_path)]) == 2
     assert capsys.readouterr().err.strip() == "subsoil map: error: --resolution must be > 0 m, got 0"
+
+
+def test_failed_map_keeps_earlier_products(capsys, log_path, tmp_path):
+    out = tmp_path / "m"
+    assert main(["map", str(log_path), "--out", str(out), "--resolution", "2"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    # a depth gate nothing passes: the second run fails and must not touch the first run's products
+    settings = tmp_path / "gates.toml"
+    from importlib import resources  # noqa: PLC0415
+
+    text = (resources.files("subsoil") / "presets" / "compaction" / "mapping.toml").read_text()
+    settings.write_text(text.replace('min_depth = { value = 0.05', 'min_depth = { value = 0.39'))
+    capsys.readouterr()
+    assert main(["map", str(log_path), "--out", str(out), "--settings", str(settings)]) == 2
+    assert capsys.readouterr().err.strip() == ("subsoil map: error: nothing to map: every sample was rejected "
+                                               "(see the counts)")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before

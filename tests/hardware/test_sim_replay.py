@@ -127,3 +127,20 @@ def test_sim_gnss_fixes_follow_the_pass():
     slope = np.polyfit(fixes.t_s, n, 1)[0]
     assert slope == pytest.approx(0.5, abs=3 * s.gnss_noise / 5.0)
     assert np.std(e) == pytest.approx(s.gnss_noise, rel=0.25)  # cross-track scatter is the RTK noise (101 fixes)
+
+
+@pytest.mark.parametrize("field, speed_m_s", [("field-a", 0.5), ("field-b", 6 / 3.6), ("soil-road", 6 / 3.6)])
+def test_no_false_alarms_on_the_twins_fields(field, speed_m_s):
+    """The plausibility limits pass every real signal of the twin: clods, stubble, wheel bounce at 6 km/h."""
+    from subsoil.controllers.none import NoController
+
+    seconds = 10.0
+    twin = Twin(MACHINE, load_field(field), speed_m_s=speed_m_s, length_m=speed_m_s * (seconds + 0.1), seed=21)
+    backend = SimBackend(twin, 1 / RATE)
+    clock = VirtualClock()
+    hp = MACHINE.hitch
+    loop = ControlLoop(backend, NoController(RATE, v_min=hp.v_min, v_max=hp.v_max, v_nominal=hp.v_nominal),
+                       backend.conversion(), SafetySupervisor(RT.safety, hold_command_v=hp.v_nominal),
+                       rate_hz=RATE, setpoint_m=SP, clock=clock, sleep=clock.sleep)
+    stats = loop.run(duration_s=seconds)
+    assert stats.cycles == 300 and stats.faults == [], stats.faults

@@ -188,3 +188,61 @@ def test_wait_for_status_without_a_tractor():
             backend.wait_for_status()
     finally:
         backend.close()
+
+
+def test_bus_outage_recovers_after_the_cause_clears_and_replays_exactly(tmp_path):
+    """Silence, then status again: 'safe' while silent, auto only clear_time after the status is back;
+    the log of it replays through the same PID to the same commands (None while not commanding)."""
+    from subsoil.controllers.pid import PID, PIDGains
+    from subsoil.hardware.convert import DepthConversion
+    from subsoil.hardware.loop import VirtualClock
+    from subsoil.hardware.replay import ReplayBackend
+
+    machine = load_machine()
+    conv = DepthConversion.from_machine(machine)
+    channel = f"subsoil-outage-{time.monotonic_ns()}"
+    ecu = TractorEcuSimulator(machine.hitch_model(), S, open_bus("virtual", channel)).start()
+    sensors = HitchWorldSensors(ecu, conv, RT.loop.setpoint_depth + 0.03, lvdt_noise_v=1e-3,
+                                rng=np.random.default_rng(5))
+    backend = IsobusBackend(S, sensors, open_bus("virtual", channel))
+    hp = machine.hitch
+
+    def pid():
+        return PID(PIDGains(kp=20.0, ki=10.0), RT.loop.rate, v_min=hp.v_min, v_max=hp.v_max, v_nominal=hp.v_nominal)
+
+    def outage():
+        time.sleep(0.8)
+        ecu.silence()
+        time.sleep(0.6)
+        ecu.silence(False)
+
+    path = tmp_path / "outage.sqlite"
+    try:
+        backend.wait_for_status()
+        with RunLogWriter(path, meta={"rate_hz": RT.loop.rate, "conversion": conv.spec}, commit_interval_s=0.2) as log:
+            loop = ControlLoop(backend, pid(), conv, SafetySupervisor(RT.safety, hold_command_v=hp.v_nominal),
+                               rate_hz=RT.loop.rate, setpoint_m=RT.loop.setpoint_depth, log=log,
+                               busy_wait_s=RT.loop.busy_wait)
+            th = threading.Thread(target=outage)
+            th.start()
+            loop.run(duration_s=2.6)
+            th.join()
+    finally:
+        backend.close()
+        ecu.stop()
+    with RunLogReader(path) as r:
+        c, faults = r.cycles(), r.faults()
+    bus = [f for f in faults if f["kind"] == "bus"]
+    assert len(bus) == 1 and bus[0]["cleared_t_s"] is not None
+    safe = c["mode"] == "safe"
+    assert safe.any() and np.all(np.isnan(c["command_v"][safe]))
+    assert c["mode"][-1] == "auto"
+    # auto resumed no earlier than clear_time after the first fresh status
+    first_auto_after = c["t_s"][np.flatnonzero(safe)[-1] + 1]
+    assert first_auto_after >= bus[0]["cleared_t_s"] - 1e-9
+    # replay: same PID, same frames (hitch events give the outage back) -> same commands
+    replay = ReplayBackend(path)
+    clock = VirtualClock()
+    ControlLoop(replay, pid(), replay.conversion(), SafetySupervisor(RT.safety, hold_command_v=hp.v_nominal),
+                rate_hz=replay.rate_hz(), setpoint_m=replay.setpoint_m(), clock=clock, sleep=clock.sleep).run()
+    np.testing.assert_array_equal(np.array([np.nan if v is None else v for v in replay.commands]), c["command_v"])

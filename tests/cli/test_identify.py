@@ -47,7 +47,11 @@ def test_simulate_json_contract_and_round_trip(capsys, tmp_path, small_preset):
     assert obj["dc_gain"] == pytest.approx(0.0375, rel=0.02)
     assert set(obj["param_std"]) == {"b0", "a0", "a1"}
     frf = obj["frf"]
-    assert len(frf["f_hz"]) == len(frf["re"]) == len(frf["im"]) == len(frf["std"]) == obj["meta"]["lines"]
+    assert {len(frf[k]) for k in ("f_hz", "re", "im", "std", "noise_u", "noise_y")} == {obj["meta"]["lines"]}
+    # noise levels: per-sample noise sigma gives 2 sigma / sqrt(N P) on the mean amplitude spectrum
+    ex = load_settings(small_preset).experiment
+    assert np.median(frf["noise_y"]) == pytest.approx(2 * ex.output_noise_std / np.sqrt(N * 4), rel=0.3)
+    assert np.median(frf["noise_u"]) == pytest.approx(2 * ex.input_noise_std / np.sqrt(N * 4), rel=0.3)
     # --out holds the same model, and the model loader (what design and trial use) accepts it
     sys, raw = load_model(out)
     np.testing.assert_allclose(np.squeeze(sys.den[0][0]), obj["den"])

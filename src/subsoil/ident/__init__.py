@@ -58,14 +58,19 @@ class IdentResult:
     experiment: Experiment
 
     def summary(self) -> dict:
-        """``--json`` output: the model JSON plus poles, DC gain, iterations, cost, std and the FRF."""
+        """``--json`` output: the model JSON plus poles, DC gain, iterations, cost, std and the FRF.
+
+        ``frf`` holds ``f_hz``, the FRF ``re``/``im`` (m/V) and its ``std``, and the noise levels
+        ``noise_u`` (V) and ``noise_y`` (m): standard deviations of the period-averaged spectra.
+        """
         out = dict(self.model_json)
         rec = self.fit.record()
         out.update({
             "poles": rec["poles"], "dc_gain": rec["dc_gain"], "iterations": rec["iterations"],
             "cost": rec["cost"], "param_std": rec["param_std"],
             "frf": {"f_hz": self.frf.f_hz.tolist(), "re": self.frf.G.real.tolist(),
-                    "im": self.frf.G.imag.tolist(), "std": self.frf.std_G.tolist()},
+                    "im": self.frf.G.imag.tolist(), "std": self.frf.std_G.tolist(),
+                    "noise_u": self.frf.noise_u.tolist(), "noise_y": self.frf.noise_y.tolist()},
         })
         return out
 

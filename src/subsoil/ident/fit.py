@@ -24,8 +24,9 @@ minimise ``sum |W_k (B H - G A)|^2`` with ``W_k = 1 / |A_prev(s_k)|`` (and ``1/s
 ML cost), updating ``A_prev`` until it settles. Frequencies are scaled by ``w_s = max w`` (``x =
 s / w_s``) so the columns ``x^i`` are of order one; coefficients are mapped back afterwards.
 
-**The refinement**: Levenberg-Marquardt (``scipy.optimize.least_squares(method="lm")``) with an
-analytic Jacobian on
+**The refinement**: Levenberg-Marquardt (``scipy.optimize.least_squares(method="lm")``) with the
+analytic Jacobian of the residual in terms of dGm/dtheta (itself analytic for the approximate hold,
+central differences through the exact ZOH map) on
 
 * ``cost="nls"``: ``e_k = G_k - Gm(s_k)`` (absolute, unweighted; the paper's estimator);
 * ``cost="ml"``: ``e_k = (Ybar_k - Gm Ubar_k) / sqrt(var_Y + |Gm|^2 var_U - 2 Re(conj(Gm) cov_YU))``,

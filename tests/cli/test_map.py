@@ -98,3 +98,17 @@ def test_failed_map_keeps_earlier_products(capsys, log_path, tmp_path):
     assert capsys.readouterr().err.strip() == ("subsoil map: error: nothing to map: every sample was rejected "
                                                "(see the counts)")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def test_too_few_cores(capsys, log_path, tmp_path):
+    from subsoil.runlog import RunLogReader  # noqa: PLC0415
+
+    with RunLogReader(log_path) as log:
+        import pynmea2  # noqa: PLC0415
+
+        fixes = [pynmea2.parse(s) for _t, s in log.nmea()[:400:100] if s.startswith("$GNGGA")]
+    p = tmp_path / "cores.csv"
+    p.write_text("lat_deg,lon_deg,bulk_density_mg_m3\n" + "".join(f"{f.latitude},{f.longitude},1.5\n" for f in fixes))
+    assert main(["map", str(log_path), "--out", str(tmp_path / "m"), "--cores", str(p)]) == 2
+    assert capsys.readouterr().err.strip() == ("subsoil map: error: calibration: 4 complete samples for 4 "
+                                               "coefficients; need at least 6")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..compaction.calibrate import read_cores
 from ..compaction.mapping import make_map
 from ..compaction.model import DraughtModel, load_draught_model
 from ..compaction.settings import load_mapping_settings
@@ -25,6 +26,9 @@ def register(sub) -> None:
     p.add_argument("--depth-offset", type=float, default=None, metavar="M",
                    help="sinkage correction subtracted from the measured depth (default: from the log's "
                         "depth checks, else the preset)")
+    p.add_argument("--cores", default=None, metavar="CSV",
+                   help="calibrate the draught model first against core samples (columns lat_deg, lon_deg, "
+                        "bulk_density_mg_m3; cores taken in the tine furrow at its working depth)")
     p.add_argument("--ignore-depth", action="store_true",
                    help="assume the set depth instead of the measured one (to see what depth costs)")
     add_json(p)
@@ -51,12 +55,21 @@ def _text(summary: dict) -> str:
     lines = [
         f"map of {summary['points']} samples ({c.get('windows', 0)} windows) at "
         f"{summary['reference_depth_m'] * 100:.0f} cm, {summary['crs']}, {summary['method']}",
-        f"draught model: {'ILLUSTRATIVE coefficients (not calibrated)' if m['illustrative'] else m['source']}",
+        f"draught model: {'ILLUSTRATIVE coefficients (not calibrated)' if m['illustrative'] else m['source']}"
+        f" ({', '.join(f'{t} {c:+.4g}' for t, c in zip(m['terms'], m['coefficients']))})",
         f"depth: {summary['depth_source']}, sinkage correction {summary['depth_offset_m'] * 1000:.1f} mm "
         f"({c.get('depth_checks', 0)} depth checks)",
         f"cycles {c['cycles']}: gnss gap {c['gnss_gap']}, NaN {c['nan_values']}, hdop {c['hdop']}, "
         f"speed gate {c['speed_gate']}, depth gate {c['depth_gate']}, trimmed {c['trimmed']}",
     ]
+    if summary["calibration"]:
+        cal = summary["calibration"]
+        lines.append(f"calibrated on {cal['n']} cores: R^2 {cal['r2_draught']:.3f}, draught RMSE "
+                     f"{cal['rmse_draught_kn']:.3f} kN, bulk density RMSE {cal['rmse_bulk_density_mg_m3']:.3f} "
+                     f"(CV {cal['cv_rmse_bulk_density_mg_m3']:.3f}) Mg m^-3, r {cal['r_bulk_density']:.2f}")
+        mm = cal["model"]
+        lines += [f"  {t:>8} = {c:+.5g} +- {e:.2g} {u}" for t, c, e, u in
+                  zip(mm["terms"], mm["coefficients"], mm["standard_errors"], mm["units"])]
     if summary["variogram"]:
         v = summary["variogram"]
         lines.append(f"variogram: {v['model']}, sill {v['sill']:.4g}, nugget {v['nugget']:.3g} (Mg m^-3)^2, "
@@ -76,10 +89,11 @@ def run(args) -> int:
         raise DataError(f"--reference-depth must be > 0 m, got {args.reference_depth:g}")
     model = load_model_arg(args.model)
     settings = load_mapping_settings(args.settings)
+    cores = read_cores(args.cores) if args.cores else None
     out = Path(args.out) if args.out else log.with_name(f"{log.stem}-map")
     result = make_map(log, model, settings, out_dir=out, reference_depth_m=args.reference_depth,
                       resolution_m=args.resolution, depth_source="setpoint" if args.ignore_depth else "measured",
-                      depth_offset_m=args.depth_offset)
+                      depth_offset_m=args.depth_offset, cores=cores)
     summary = result.summary()
     for w in summary["warnings"]:
         progress(args, f"subsoil map: warning: {w}")

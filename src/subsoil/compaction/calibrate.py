@@ -22,7 +22,7 @@ from scipy import linalg
 from ..errors import DataError
 from .model import DraughtModel
 
-__all__ = ["Calibration", "calibrate"]
+__all__ = ["Calibration", "calibrate", "CORES_COLUMNS", "read_cores", "pair_cores"]
 
 
 @dataclass(frozen=True)
@@ -112,3 +112,52 @@ def calibrate(template: DraughtModel, draught_kn, w_pct, depth_m, rho_core, *, k
         cv_rmse_draught_kn=float(np.sqrt(np.mean((cv_d - d_kn) ** 2))),
         k_folds=int(k_folds),
     )
+
+
+#: Columns of a cores CSV (one row per core taken in the tine's furrow, at its working depth).
+CORES_COLUMNS = ("lat_deg", "lon_deg", "bulk_density_mg_m3")
+
+
+def read_cores(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Latitude, longitude [deg] and dry bulk density [Mg m^-3] of core samples from a CSV file."""
+    import csv  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{path}: no such cores file")
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not a text CSV file") from None
+    if not rows or any(c not in rows[0] for c in CORES_COLUMNS):
+        raise DataError(f"{path}: cores CSV needs columns {', '.join(CORES_COLUMNS)}")
+    try:
+        data = np.array([[float(r[c]) for c in CORES_COLUMNS] for r in rows])
+    except (TypeError, ValueError):
+        raise DataError(f"{path}: cores CSV has a value that is not a number") from None
+    return data[:, 0], data[:, 1], data[:, 2]
+
+
+def pair_cores(samples, lat_deg, lon_deg, rho_core, *, max_distance_m: float):
+    """Pair each core with the nearest cleaned sample of a processed log (within ``max_distance_m``).
+
+    Returns ``(draught_kn, moisture_pct, depth_m, rho_core, distance_m)`` of the paired cores: the
+    draught and moisture logged there and the (sinkage-corrected) depth the samples were processed at.
+    """
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    from .georef import to_utm  # noqa: PLC0415
+
+    p = samples.points
+    if not len(samples):
+        raise DataError("no samples to pair the cores with")
+    e, n = to_utm(lat_deg, lon_deg, samples.crs)
+    dist, idx = cKDTree(np.column_stack([p["easting_m"], p["northing_m"]])).query(np.column_stack([e, n]))
+    ok = dist <= max_distance_m
+    if not ok.any():
+        raise DataError(f"no core lies within {max_distance_m:g} m of a logged sample")
+    i = idx[ok]
+    return (p["draught_n"][i] / 1000.0, p["moisture_pct"][i], p["depth_used_m"][i], np.asarray(rho_core)[ok],
+            dist[ok])

@@ -6,6 +6,8 @@ truncated file nor destroys the previous good one; the log itself is opened read
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from .calibrate import Calibration, calibrate, pair_cores
 from .kriging import MapGrid, krige_grid
 from .model import DraughtModel
 from .outputs import write_geotiff, write_png, write_points_csv, write_points_gpkg
@@ -30,6 +33,7 @@ class MapResult:
     samples: Samples
     grid: MapGrid
     outputs: dict
+    calibration: Calibration | None = None
 
     def warnings(self) -> list[str]:
         w = [self.samples.warning()] if self.samples.warning() else []
@@ -48,6 +52,7 @@ class MapResult:
                      "bulk_density_mean": float(vals.mean()) if vals.size else None,
                      "bulk_density_min": float(vals.min()) if vals.size else None,
                      "bulk_density_max": float(vals.max()) if vals.size else None},
+            "calibration": self.calibration.to_dict() if self.calibration else None,
             "warnings": self.warnings(), "outputs": self.outputs,
         }
 
@@ -97,11 +102,34 @@ def write_products(out_dir: str | Path, samples: Samples, grid: MapGrid, *, png:
 def make_map(log: str | Path | CompactionLog, model: DraughtModel, settings: MappingSettings, *,
              out_dir: str | Path | None, reference_depth_m: float | None = None, resolution_m: float | None = None,
              depth_source: str = "measured", depth_offset_m: float | None = None, bounds=None,
-             png: bool = True) -> MapResult:
-    """Process a log (path or already read) and map it; write the products when ``out_dir`` is given."""
+             png: bool = True, cores=None, rng: np.random.Generator | None = None) -> MapResult:
+    """Process a log (path or already read) and map it; write the products when ``out_dir`` is given.
+
+    With ``cores`` = ``(lat_deg, lon_deg, rho_core)`` the model's terms are first calibrated against the
+    cores (each paired with the nearest logged sample, :func:`~subsoil.compaction.calibrate.pair_cores`)
+    and the map is made with the calibrated coefficients; ``calibration.json`` joins the products.
+    """
     data = log if isinstance(log, CompactionLog) else read_log(log)
-    samples = process_log(data, model, settings.processing, reference_depth_m=reference_depth_m,
-                          depth_source=depth_source, depth_offset_m=depth_offset_m)
+    kw = {"reference_depth_m": reference_depth_m, "depth_source": depth_source, "depth_offset_m": depth_offset_m}
+    samples = process_log(data, model, settings.processing, **kw)
+    cal = None
+    if cores is not None:
+        p = settings.processing
+        # pair on every gated sample: the trim of the uncalibrated densities must not pick the cores
+        untrimmed = process_log(data, model, dataclasses.replace(p, trim_sd=np.inf), **kw)
+        pairs = pair_cores(untrimmed, *cores, max_distance_m=p.core_match_distance)
+        cal = calibrate(model, *pairs[:4], k_folds=min(p.calibration_folds, pairs[0].size), rng=rng)
+        model = cal.model
+        samples = process_log(data, model, p, **kw)
     grid = map_samples(samples, settings, resolution_m=resolution_m, bounds=bounds)
     outputs = write_products(out_dir, samples, grid, png=png) if out_dir is not None else {}
-    return MapResult(samples, grid, outputs)
+    if cal is not None and out_dir is not None:
+        path = Path(out_dir) / "calibration.json"
+        outputs["calibration"] = _atomic(path, lambda q: q.write_text(json.dumps(_jsonable(cal.to_dict()), indent=2)))
+    return MapResult(samples, grid, outputs, cal)
+
+
+def _jsonable(obj):
+    from ..commands._common import to_jsonable  # noqa: PLC0415
+
+    return to_jsonable(obj)

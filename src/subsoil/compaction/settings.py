@@ -38,6 +38,8 @@ class ProcessingParams:
     max_hdop: float = param("1", gt=0)
     heading_window: float = param("s", gt=0)
     resolution: float = param("m", gt=0, doc="default map cell size")
+    core_match_distance: float = param("m", gt=0, doc="farthest a core may be from the sample it is paired with")
+    calibration_folds: int = param("1", ge=2, doc="k of the k-fold cross-validation of a calibration")
 
     def __post_init__(self) -> None:
         if not self.min_speed < self.max_speed:

@@ -131,15 +131,19 @@ class HitchCodec:
 
     # --- frames -------------------------------------------------------------------------------
     def command_frame(self, volts: float) -> can.Message:
-        na16 = self.command_msg.get_signal_by_name("FrontPtoSpeedCommand")
+        """Hitch and PTO Commands carrying ``volts`` as the rear hitch position; the rest "not available".
+
+        J1939 marks a field not available with all ones (0xFF, 0xFFFF), which lies above the signals'
+        ranges, hence ``strict=False``.
+        """
+        scale = self.command_msg.get_signal_by_name("FrontPtoSpeedCommand").scale
         data = self.command_msg.encode({
-            "FrontHitchPositionCommand": 0.0,  # replaced below by "not available"
+            "FrontHitchPositionCommand": 0xFF * _PCT_PER_BIT,
             "RearHitchPositionCommand": self.quantise(self.percent_from_volts(volts)),
-            "FrontPtoSpeedCommand": 0xFFFF * na16.scale,
-            "RearPtoSpeedCommand": 0xFFFF * na16.scale,
+            "FrontPtoSpeedCommand": 0xFFFF * scale,
+            "RearPtoSpeedCommand": 0xFFFF * scale,
             "CommandReserved": 0xFFFF,
         }, scaling=True, strict=False)
-        data = b"\xff" + data[1:]  # front hitch: not available (0xFF), outside the signal's range
         return can.Message(arbitration_id=self.command_id, is_extended_id=True, data=data)
 
     def decode_command(self, msg: can.Message) -> float | None:

@@ -118,9 +118,20 @@ def _zero_grid(specs: Specs, dd: DesignDefaults) -> np.ndarray:
     return specs.sigma * np.geomspace(sr.zero_min_rel, sr.zero_max_rel, sr.zero_count)
 
 
-def _scales(dd: DesignDefaults) -> np.ndarray:
+def _levels(specs: Specs, dd: DesignDefaults) -> list[list[tuple[complex, str]]]:
+    """Design points by distance from the spec point: level 0 is the spec point; level ``l`` moves
+    the damping, the real part, or both up by ``l/steps`` of ``design_point_rel`` (just inside it)."""
     steps = dd.search.point_steps
-    return np.linspace(1.0, 1.0 + dd.acceptance.design_point_rel * 0.95, steps + 1) if steps else np.array([1.0])
+    levels = [[(specs.design_point(), "spec design point")]]
+    for l in range(1, steps + 1):
+        f = 1.0 + 0.95 * dd.acceptance.design_point_rel * l / steps
+        points = []
+        for fs_, fz in ((1.0, f), (f, f), (f, 1.0)):
+            s_d = specs.design_point(fs_, fz)
+            points.append((s_d, f"design point {s_d.real:.4g} + {s_d.imag:.4g}j "
+                                f"(real part x{fs_:.3f}, damping x{fz:.3f} of the spec point)"))
+        levels.append(points)
+    return levels
 
 
 def _polys(g) -> tuple[np.ndarray, np.ndarray]:
@@ -187,44 +198,47 @@ def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float |
     notes: list[str] = []
     reasons: set[str] = set()
     best_fail: tuple[float, tuple[float, float], str] | None = None
-    for scale in _scales(dd):
-        s_d = specs.design_point(scale)
-        where = f"design point {s_d.real:.4g} + {s_d.imag:.4g}j (x{scale:.3f} of the spec point)"
+    first_level = True
+    for points in _levels(specs, dd):
         for pf in filters:
-            grid = list(_zero_grid(specs, dd))
-            if first is not None:
-                grid = [first] + grid
-            ranked: list[tuple[float, _Candidate]] = []
-            for i, x in enumerate(grid):
-                cand = make(ng, dg, s_d, x, pf)
-                if isinstance(cand, str):
-                    reasons.add(cand)
-                    continue
-                screened = _evaluate(ng, dg, cand, ts_max, s_d)
-                if screened is None:
-                    reasons.add("the closed loop is unstable or degenerate")
-                    continue
-                ts, os_, slow = screened
-                if slow > acc.slow_mode_amplitude:
-                    reasons.add("the designed poles do not dominate (a slower pole is not cancelled)")
-                    continue
-                slack = min(1.0 - ts / ts_max, 1.0 - os_ / os_max)
-                if i == 0 and first is not None and scale == 1.0 and pf == filters[0]:
+            ranked: list[tuple[float, _Candidate, complex, str]] = []
+            for s_d, where in points:
+                grid = list(_zero_grid(specs, dd))
+                if first is not None:
+                    grid = [first] + grid
+                for i, x in enumerate(grid):
+                    cand = make(ng, dg, s_d, x, pf)
+                    if isinstance(cand, str):
+                        reasons.add(cand)
+                        continue
+                    screened = _evaluate(ng, dg, cand, ts_max, s_d)
+                    if screened is None:
+                        reasons.add("the closed loop is unstable or degenerate")
+                        continue
+                    ts, os_, slow = screened
+                    if slow > acc.slow_mode_amplitude:
+                        reasons.add("the designed poles do not dominate (a slower pole is not cancelled)")
+                        continue
+                    slack = min(1.0 - ts / ts_max, 1.0 - os_ / os_max)
+                    if i == 0 and first is not None and first_level and pf == filters[0]:
+                        if slack >= 0:  # Nise's first choice works: take it as it is
+                            ranked = [(math.inf, cand, s_d, where)]
+                            break
+                        notes.append(f"first choice (free factor {x:.4g}) misses the specs: Ts {ts:.3f} s, "
+                                     f"overshoot {os_:.1f} %")
                     if slack >= 0:
-                        ranked = [(math.inf, cand)]
-                        break
-                    notes.append(f"first choice (free factor {x:.4g}) misses the specs: Ts {ts:.3f} s, "
-                                 f"overshoot {os_:.1f} %")
-                if slack >= 0:
-                    ranked.append((slack, cand))
-                elif best_fail is None or slack > best_fail[0]:
-                    best_fail = (slack, (ts, os_), where)
-            for _slack_value, cand in sorted(ranked, key=lambda t: -t[0]):
+                        ranked.append((slack, cand, s_d, where))
+                    elif best_fail is None or slack > best_fail[0]:
+                        best_fail = (slack, (ts, os_), where)
+                if ranked and ranked[0][0] == math.inf:
+                    break
+            for _slack_value, cand, s_d, where in sorted(ranked, key=lambda t: -t[0]):
                 d = _finish(kind, g, specs, s_d, cand)
                 if _meets(d.metrics, specs, dd):
                     filt = f", D filter corner {pf / (2 * math.pi):.3g} Hz" if pf else ""
                     notes.append(f"chose free factor {cand.free:.4g} at the {where}{filt}: {_describe(d.metrics)}")
                     return _with_notes(d, notes)
+        first_level = False
     if best_fail is not None:
         (ts, os_), where = best_fail[1], best_fail[2]
         reason = (f"best candidate with dominant design poles gives Ts {ts:.3f} s and overshoot {os_:.1f} % "

@@ -78,11 +78,11 @@ class Specs:
             raise SpecError("no settling time given")
         return 4.0 / self.settling_time_s
 
-    def design_point(self, scale: float = 1.0) -> complex:
-        """Upper design point ``-sigma + j wd`` (rad/s); ``scale`` moves it deeper into the region
-        (``sigma`` and ``zeta`` both times ``scale``)."""
-        zeta = min(self.damping * scale, 0.999)
-        sigma = self.sigma * scale
+    def design_point(self, sigma_scale: float = 1.0, zeta_scale: float = 1.0) -> complex:
+        """Upper design point ``-sigma + j wd`` (rad/s); the scales move it deeper into the region
+        (``sigma`` and ``zeta`` times their scale, ``zeta`` at most 0.999)."""
+        zeta = min(self.damping * zeta_scale, 0.999)
+        sigma = self.sigma * sigma_scale
         return complex(-sigma, sigma * math.sqrt(1.0 - zeta**2) / zeta)
 
     def as_dict(self) -> dict:

@@ -131,3 +131,13 @@ def test_unreadable_logs(tmp_path, content, message):
     p.write_bytes(content)
     with pytest.raises(DataError, match=message):
         read_log(p)
+
+
+def test_written_log_processes_like_the_records(survey_log):
+    # the study maps in-memory records; the file a user keeps must give the same samples
+    path, rec = survey_log
+    a = process_log(read_log(path), MODEL, _proc())
+    b = process_log(records_as_log(rec), MODEL, _proc())
+    assert a.counts == b.counts and a.depth_offset_m == b.depth_offset_m
+    for k in ("easting_m", "northing_m", "bulk_density_ref", "draught_n", "depth_measured_m"):
+        np.testing.assert_array_equal(a.points[k], b.points[k], err_msg=k)

@@ -34,7 +34,8 @@ from scipy.spatial import cKDTree
 from ..config import param
 from ..errors import DataError
 
-__all__ = ["KrigingParams", "Variogram", "fit_variogram", "krige_points", "MapGrid", "krige_grid", "idw_points"]
+__all__ = ["KrigingParams", "Variogram", "fit_variogram", "krige_points", "MapGrid", "grid_axes", "krige_grid",
+           "idw_points"]
 
 _CANDIDATES = {"exponential": gs.Exponential, "gaussian": gs.Gaussian, "spherical": gs.Spherical}
 _BIN_POWER = 1.5  # spacing exponent of the variogram lag classes

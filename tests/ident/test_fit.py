@@ -138,3 +138,18 @@ def test_ml_std_covers_true_parameters(machine, small):
     assert np.mean(costs) == pytest.approx(1.0, abs=0.1)
     # and the estimates are not just wide: the std is below 1 % of each parameter
     assert np.all(f.param_std < 0.01 * np.abs(truth))
+
+
+def test_small_expm_and_exact_zoh_match_scipy_and_python_control():
+    from scipy.linalg import expm
+
+    from subsoil.ident.fit import _expm_small, zoh_response
+
+    rng = np.random.default_rng(4)
+    for scale in (1e-3, 0.1, 1.0, 30.0):
+        M = scale * rng.standard_normal((4, 4))
+        np.testing.assert_allclose(_expm_small(M), expm(M), rtol=1e-12, atol=1e-14 * np.abs(expm(M)).max())
+    w = np.array([0.3, 2.0, 7.0, 40.0])
+    for num, den in (([0.197], [1, 5.128, 5.259]), ([0.5, 1.5], [1, 5, 4]), ([0.2], [1, 2, 0]), ([1, 2, 3], [1, 4, 5])):
+        ref = np.asarray(control.c2d(control.tf(num, den), 1 / FS, "zoh")(np.exp(1j * w / FS))).ravel()
+        np.testing.assert_allclose(zoh_response(num, den, w, 1 / FS), ref, rtol=1e-10)

@@ -53,7 +53,6 @@ from dataclasses import dataclass, field
 
 import control
 import numpy as np
-from scipy.linalg import expm
 from scipy.optimize import least_squares
 
 from ..errors import DataError, ModelError
@@ -200,6 +199,27 @@ class _Problem:
         return Gm, dG
 
 
+def _expm_small(M: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix by scaling and squaring of a 12-term Taylor series.
+
+    ``scipy.linalg.expm`` costs about 1 ms (up to 20 ms on a loaded machine, through multi-threaded
+    BLAS) for a 3x3 matrix, and the fit evaluates it ~100 times. After scaling to
+    ``||M / 2^s||_1 <= 1/2`` the Taylor remainder is below ``0.5^13 / 13! = 2e-14``; squaring ``s``
+    times restores ``e^M`` (tested against scipy to 1e-15).
+    """
+    n1 = float(np.max(np.sum(np.abs(M), axis=0)))
+    s = max(0, int(np.ceil(np.log2(n1))) + 1) if n1 > 0 else 0
+    A = M / 2.0**s
+    E = np.eye(M.shape[0])
+    term = np.eye(M.shape[0])
+    for k in range(1, 13):
+        term = term @ A / k
+        E = E + term
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
 def zoh_response(num: np.ndarray, den: np.ndarray, omega: np.ndarray, ts: float) -> np.ndarray:
     """Exact frequency response of ``num/den`` (in s) behind a zero-order hold, sampled every ``ts``.
 
@@ -221,7 +241,7 @@ def zoh_response(num: np.ndarray, den: np.ndarray, omega: np.ndarray, ts: float)
     M = np.zeros((n + 1, n + 1))
     M[:n, :n] = A
     M[n - 1, n] = 1.0  # B = e_n
-    E = expm(M * ts)
+    E = _expm_small(M * ts)
     phi, gamma = E[:n, :n], E[:n, n]
     z = np.exp(1j * omega * ts)
     sol = np.linalg.solve(z[:, None, None] * np.eye(n) - phi, np.broadcast_to(gamma, (z.size, n))[..., None])

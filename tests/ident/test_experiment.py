@@ -132,3 +132,16 @@ def test_settings_errors(tmp_path):
     f.write_text(text)
     with pytest.raises(ConfigError, match=r"^.*x\.toml: 'excitation\.f_max' must be in 'Hz', got 'kHz'$"):
         load_settings(f)
+
+
+def test_dead_band_is_reported_by_the_limit_check(machine, small):
+    from subsoil.ident.experiment import check_limits
+
+    banded = dataclasses.replace(machine, hitch=dataclasses.replace(machine.hitch, dead_band=0.05))
+    s = small(n=512, kind="full")
+    v = machine.hitch.v_nominal + 1.5 * np.sin(2 * np.pi * 0.2 * np.arange(2 * 512) / 30.0)
+    assert check_limits(machine, v, 30.0, 4).reason == ""
+    lim = check_limits(banded, v, 30.0, 4)
+    assert (lim.within_limits, lim.reason) == (False, "dead band")
+    with pytest.raises(SpecError, match="^the hitch's valve dead band distorts the response"):
+        run_twin(banded, s)

@@ -157,10 +157,13 @@ class LimitCheck:
     max_tool_speed: float
     position_range_v: tuple[float, float]
     within_limits: bool
+    #: which nonlinearity acted first: "flow limit", "end stop", "dead band", or "" for none
+    reason: str = ""
 
     def record(self) -> dict:
         return {"peak_tool_speed_m_s": self.peak_tool_speed, "max_tool_speed_m_s": self.max_tool_speed,
-                "position_range_v": list(self.position_range_v), "within_limits": self.within_limits}
+                "position_range_v": list(self.position_range_v), "within_limits": self.within_limits,
+                "reason": self.reason}
 
 
 def twin_plant(machine, plant: str = "combined") -> control.TransferFunction:
@@ -212,10 +215,16 @@ def check_limits(machine, v: np.ndarray, fs: float, oversample: int, *, chunk: i
     ends = np.arange(1, n_chunks) * chunk  # where each chunk but the last should have arrived
     drift = float(np.max(np.abs(state[:-1, 0] - x_lin[0, ends]))) if n_chunks > 1 else 0.0
     # the limiter clips at exactly the flow limit: reaching it (to round-off) means it acted
-    within = (peak < p.max_tool_speed * (1 - 1e-9) and lo > p.v_min and hi < p.v_max
-              and drift <= 1e-6 * max(1.0, abs(p.v_nominal)))
+    if peak >= p.max_tool_speed * (1 - 1e-9):
+        reason = "flow limit"
+    elif lo <= p.v_min or hi >= p.v_max:
+        reason = "end stop"
+    elif drift > 1e-6 * max(1.0, abs(p.v_nominal)):
+        reason = "dead band"  # the only other way the stepped hitch leaves the linear one
+    else:
+        reason = ""
     return LimitCheck(peak_tool_speed=float(peak), max_tool_speed=p.max_tool_speed,
-                      position_range_v=(float(lo), float(hi)), within_limits=bool(within))
+                      position_range_v=(float(lo), float(hi)), within_limits=not reason, reason=reason)
 
 
 @lru_cache(maxsize=8)
@@ -251,11 +260,16 @@ def run_twin(machine, settings: IdentSettings, *, periods: int | None = None, se
     if periods < 2:
         raise DataError(f"need at least 2 periods, got {periods}")
     t, v, y, ms, limits = _clean_run(machine, settings, periods, seed)
-    if not limits.within_limits:
-        raise SpecError(
-            f"excitation amplitude {settings.excitation.amplitude:g} V drives the tool at "
-            f"{limits.peak_tool_speed:.3f} m/s, at the flow limit {limits.max_tool_speed:g} m/s; lower it"
-        )
+    amp = settings.excitation.amplitude
+    if limits.reason == "flow limit":
+        raise SpecError(f"excitation amplitude {amp:g} V drives the tool at {limits.peak_tool_speed:.3f} m/s, "
+                        f"at the flow limit {limits.max_tool_speed:g} m/s; lower it")
+    if limits.reason == "end stop":
+        raise SpecError(f"excitation amplitude {amp:g} V drives the hitch to an end stop "
+                        f"(position {limits.position_range_v[0]:.2f}-{limits.position_range_v[1]:.2f} V); lower it")
+    if limits.reason:
+        raise SpecError(f"the hitch's valve dead band distorts the response to the {amp:g} V excitation; "
+                        f"the linear twin would not match the machine (raise the amplitude or set dead_band = 0)")
     rng = np.random.default_rng(seed if noise_seed is None else noise_seed)
     u_meas = v + ex.input_noise_std * rng.standard_normal(v.size)
     y_meas = y + ex.output_noise_std * rng.standard_normal(y.size)

@@ -67,7 +67,10 @@ def test_noise_rms_and_stubble_tops():
         st, di = sensor.step(st, np.array([0.2 * k * dt]), np.array([0.45]), prep, dt, rng)
         d.append(di[0])
     d = np.array(d[60:])
-    # stalks in the beam shorten the distance by their height; bare soil reads 0.45 m +- 1 mm
+    # stalks in the beam shorten the distance by their height; bare soil reads 0.45 m +- 1 mm (robust
+    # spread: the beam's edge passing a stalk gives a few readings in between)
     bare = d[np.abs(d - 0.45) < 0.01]
-    assert bare.std() == pytest.approx(PARAMS.noise, rel=0.2)
+    mad_sd = 1.4826 * np.median(np.abs(bare - np.median(bare)))
+    assert mad_sd == pytest.approx(PARAMS.noise, rel=0.2)
+    assert np.median(bare) == pytest.approx(0.45, abs=2e-4)
     assert d.min() == pytest.approx(0.45 - 0.15, abs=5 * PARAMS.noise)

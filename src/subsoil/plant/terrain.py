@@ -290,6 +290,10 @@ class FieldSurface:
         shapes = {getattr(self, name).shape for name in LAYERS}
         if len(shapes) != 1:
             raise ModelError(f"FieldSurface: layers differ in shape: {sorted(shapes)}")
+        # constants of the sampling hot path
+        object.__setattr__(self, "_inv_dx", 1.0 / float(x[1] - x[0]))
+        object.__setattr__(self, "_last", x.size - 1)
+        object.__setattr__(self, "_row_offsets", np.arange(self.soil.shape[0], dtype=np.intp) * x.size)
 
     # --- grid -----------------------------------------------------------------------------------
     @property
@@ -321,7 +325,9 @@ class FieldSurface:
         """
         arr = self._layer(layer)
         xq = np.asarray(x_query, dtype=float)
-        if xq.ndim == 1 and xq.shape[0] != self.batch:
+        if xq.ndim == 1 and xq.shape[0] == self.batch:
+            return self.sample_rows(arr, xq)
+        if xq.ndim == 1:
             return self.sample_common(arr, xq)
         if xq.shape[:1] != (self.batch,) or xq.ndim > 2:
             raise ModelError(f"x_query must be (batch,), (batch, m) or (m,), batch = {self.batch}; got {xq.shape}")
@@ -331,6 +337,29 @@ class FieldSurface:
         flat = arr.reshape(-1)
         k = rows * n + i
         return flat[k] * (1.0 - frac) + flat[k + 1] * frac
+
+    def sample_rows(self, layer: str | np.ndarray, x_query: np.ndarray) -> np.ndarray:
+        """One point per field, ``x_query`` (batch,): the simulator's per-step hot path.
+
+        Same result as :meth:`sample`; the flat index of each row's cell is ``b n + i``, with the row
+        offsets ``b n`` computed once per surface.
+        """
+        arr = layer if isinstance(layer, np.ndarray) and layer.shape == self.soil.shape else self._layer(layer)
+        if not isinstance(x_query, np.ndarray) or x_query.shape != self._row_offsets.shape:
+            x_query = np.asarray(x_query, dtype=float)
+            if x_query.shape != self._row_offsets.shape:
+                raise ModelError(f"x_query must be (batch,) = ({self.batch},), got {x_query.shape}")
+        pos = (x_query - self.x[0]) * self._inv_dx
+        lo, hi = pos.min(), pos.max()
+        if not (lo >= -1e-9 and hi <= self._last + 1e-9):  # NaN fails too
+            self._locate(np.asarray(x_query, dtype=float))  # raises the message
+        i = pos.astype(np.intp)  # pos >= -1e-9 truncates to 0
+        np.minimum(i, self._last - 1, out=i)  # (np.clip's wrapper costs more than the work here)
+        frac = pos - i
+        k = i + self._row_offsets
+        flat = arr.reshape(-1)
+        a = flat[k]
+        return a + (flat[k + 1] - a) * frac
 
     def sample_common(self, layer: str | np.ndarray, x_query: np.ndarray) -> np.ndarray:
         """The same (m,) points in every field: returns (batch, m)."""

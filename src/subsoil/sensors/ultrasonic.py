@@ -26,7 +26,7 @@ from ..plant.terrain import FieldSurface
 
 __all__ = ["UltrasonicParams", "UltrasonicSensor", "BeamTrack", "beam_top"]
 
-_HELD, _CLOCK, _INIT = range(3)  # state columns before the delay line
+_HELD, _CLOCK, _INIT = range(3)  # state columns before the delay line (_INIT: then the write slot)
 
 
 @dataclass(frozen=True)
@@ -108,22 +108,27 @@ class UltrasonicSensor:
         delay = self.delay_steps(dt)
         if state.shape[1] == 3:  # first step: open the delay line, full of the initial reading
             state = np.concatenate([state, np.repeat(state[:, _INIT:_INIT + 1], delay + 1, axis=1)], axis=1)
+            state[:, _INIT] = 0.0  # from now on: the ring buffer's write position
         elif state.shape[1] != 3 + delay + 1:
             raise ModelError(f"ultrasonic: dt changed during the run (delay line of {state.shape[1] - 3} samples, "
                              f"need {delay + 1} at dt = {dt:g} s)")
-        target = prepared.surface.sample(prepared.target, np.asarray(x_m, dtype=float))
-        raw = np.asarray(frame_y_m, dtype=float) + p.height_above_pivot - target
+        target = prepared.surface.sample_rows(prepared.target, x_m)
+        raw = frame_y_m + p.height_above_pivot - target
+        # ring buffer of delay + 1 raw readings: write the newest over the oldest, which is exactly
+        # `delay` steps older than the sample after it, i.e. the delayed reading
         new = state.copy()
-        line = new[:, 3:]
-        line[:, :-1] = state[:, 4:]  # shift: oldest drops out, newest at the end
-        line[:, -1] = raw
-        delayed = line[:, 0]  # raw reading of `delay` steps ago
+        slot = int(state[0, _INIT])
+        nxt = (slot + 1) % (delay + 1)
+        new[:, 3 + slot] = raw
+        delayed = new[:, 3 + nxt]
+        new[:, _INIT] = nxt
+        clock = state[0, _CLOCK] + dt  # one clock for the batch: all fields are sampled together
         period = 1.0 / p.update_rate
-        clock = state[:, _CLOCK] + dt
-        due = clock >= period - 1e-12 * period
-        reading = delayed + (p.noise * rng.standard_normal(delayed.shape) if p.noise > 0 else 0.0)
-        new[:, _HELD] = np.where(due, np.clip(reading, p.range_min, p.range_max), state[:, _HELD])
-        new[:, _CLOCK] = np.where(due, clock - period, clock)
+        if clock >= period - 1e-12 * period:
+            reading = delayed + p.noise * rng.standard_normal(delayed.shape) if p.noise > 0 else delayed
+            new[:, _HELD] = np.minimum(np.maximum(reading, p.range_min), p.range_max)
+            clock -= period
+        new[:, _CLOCK] = clock
         return new, new[:, _HELD].copy()
 
     def frame_height(self, distance_m: np.ndarray) -> np.ndarray:

@@ -249,6 +249,10 @@ class WheelSensor:
         self.restitution = field.contact.restitution
         self._lvdt = tuple(float(c) for c in params.lvdt_coefficients)
         self._lsb = (params.adc_max - params.adc_min) / (2**params.adc_bits - 1)
+        # m a = -(W + k h_nom) + k h - c (v - v_f): constants of the step, per unit mass
+        self._a0 = -(params.weight + params.stiffness * params.nominal_frame_height) / params.mass
+        self._k_m = params.stiffness / params.mass
+        self._c_m = params.damping / params.mass
 
     # --- surface --------------------------------------------------------------------------------
     def rolling_profile(self, surface: FieldSurface) -> np.ndarray:
@@ -286,38 +290,48 @@ class WheelSensor:
         absolute pivot height (m, up, surface datum). Returns ``(state, lvdt_volts)``."""
         dt = _check_dt(dt)
         p = self.params
-        ground = prepared.surface.sample(prepared.ground, np.asarray(x_m, dtype=float))
-        y_f = np.asarray(frame_y_m, dtype=float)
-        y, v = state[:, _Y], state[:, _V]
-        y_f_prev = state[:, _YF]
-        fresh = np.isnan(y)
-        if np.any(fresh):
+        ground = prepared.surface.sample_rows(prepared.ground, x_m)
+        y_f = frame_y_m if isinstance(frame_y_m, np.ndarray) else np.asarray(frame_y_m, dtype=float)
+        y, v, y_f_prev = state[:, _Y], state[:, _V], state[:, _YF]
+        was_on = state[:, _CONTACT] > 0.5
+        if np.isnan(y).any():  # first step: hang the wheel frame_height below the pivot, at rest
+            fresh = np.isnan(y)
             y = np.where(fresh, y_f - state[:, _H0], y)
             y_f_prev = np.where(fresh, y_f, y_f_prev)
-        v_f = (y_f - y_f_prev) / dt
-        # arm force (gravity + equivalent spring, preloaded to W at h_nom) and relative damping
-        h = y_f - y
-        accel = (-(p.weight + p.stiffness * (p.nominal_frame_height - h)) - p.damping * (v - v_f)) / p.mass
+            v = np.where(fresh, 0.0, v)
+            was_on = was_on & ~fresh
+            ground_prev = np.where(fresh, ground, y)
+        else:
+            ground_prev = y  # on the ground last step => its height was y (used only where was_on)
+        inv_dt = 1.0 / dt
+        # arm force (gravity + equivalent spring, preloaded to W at h_nom) and relative damping:
+        # m a = -(W + k (h_nom - h)) - c (v - v_f),  h = y_f - y
+        accel = self._a0 + self._k_m * (y_f - y) - self._c_m * (v - (y_f - y_f_prev) * inv_dt)
         # semi-implicit (symplectic) Euler: w_n dt << 1 at plant rates, energy-neutral for the free arm
         v_new = v + accel * dt
         y_new = y + v_new * dt
-        # unilateral contact: the wheel cannot be below the ground
-        ground_prev = np.where(fresh, ground, y)  # on the ground last step => its height was y
+        # unilateral contact: the wheel cannot be below the ground. Rolling on (was on, still on): it
+        # moves with the ground. Landing: it bounces off with the restitution times its approach speed.
         on_ground = y_new <= ground
-        was_on = (state[:, _CONTACT] > 0.5) & ~fresh
-        v_ground = np.where(was_on, (ground - ground_prev) / dt, 0.0)
-        landing = on_ground & ~was_on & ~fresh
-        approach = np.maximum(v_ground - v_new, 0.0)
-        v_new = np.where(on_ground, v_ground + np.where(landing, self.restitution * approach, 0.0), v_new)
+        v_ground = np.where(was_on, (ground - ground_prev) * inv_dt, 0.0)
+        if self.restitution > 0:
+            bounce = np.where(was_on, 0.0, self.restitution * np.maximum(v_ground - v_new, 0.0))
+            v_new = np.where(on_ground, v_ground + bounce, v_new)
+        else:
+            v_new = np.where(on_ground, v_ground, v_new)
         y_new = np.where(on_ground, ground, y_new)
         # arm end stops: the frame drags the hanging wheel up at stroke_max
-        h_new = y_f - y_new
-        hanging = h_new > p.stroke_max
-        y_new = np.where(hanging, y_f - p.stroke_max, y_new)
-        v_new = np.where(hanging, np.maximum(v_new, v_f), v_new)
+        hanging = y_f - y_new > p.stroke_max
+        if hanging.any():
+            v_f = (y_f - y_f_prev) * inv_dt
+            y_new = np.where(hanging, y_f - p.stroke_max, y_new)
+            v_new = np.where(hanging, np.maximum(v_new, v_f), v_new)
+            on_ground = y_new <= ground + 1e-12
         new = np.empty_like(state)
-        new[:, _Y], new[:, _V], new[:, _YF] = y_new, v_new, y_f
-        new[:, _CONTACT] = (y_new <= ground + 1e-12).astype(float)
+        new[:, _Y] = y_new
+        new[:, _V] = v_new
+        new[:, _YF] = y_f
+        new[:, _CONTACT] = on_ground
         new[:, _H0] = state[:, _H0]
         return new, self.lvdt_reading(y_f - y_new, rng)
 
@@ -342,7 +356,7 @@ class WheelSensor:
         if rng is not None and p.lvdt_noise > 0:
             volts = volts + p.lvdt_noise * rng.standard_normal(np.shape(volts))
         lsb = self._lsb
-        codes = np.round((np.minimum(np.maximum(volts, p.adc_min), p.adc_max) - p.adc_min) / lsb)
+        codes = np.rint((np.minimum(np.maximum(volts, p.adc_min), p.adc_max) - p.adc_min) / lsb)
         return p.adc_min + codes * lsb
 
     def calibrate(self, rng: np.random.Generator, points: int = 21, degree: int = 2) -> LvdtCalibration:

@@ -66,3 +66,18 @@ def test_unstable_plant_file(capsys, tmp_path):
     assert main(["design", "--plant", str(plant), "--controller", "p"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         "subsoil design: error: plant must be stable (every pole in the left half plane)")
+
+
+def test_runtime_options_reach_the_controller(capsys, tmp_path):
+    from subsoil.controllers.factory import load_controller
+
+    out = tmp_path / "c.json"
+    assert main(["design", "--controller", "pidf", "--derivative-on", "measurement",
+                 "--anti-windup", "back_calculation", "--out", str(out)]) == 0
+    c = load_controller(out)
+    assert c.derivative_on == "measurement" and c.anti_windup == "back_calculation"
+
+
+def test_missing_design_preset(capsys):
+    assert main(["design", "--controller", "p", "--design-preset", "nope.toml"]) == 2
+    assert capsys.readouterr().err.strip() == "subsoil design: error: nope.toml: no such design preset file"

@@ -13,7 +13,6 @@ import warnings
 
 import control
 import numpy as np
-from scipy import signal
 
 __all__ = ["step_metrics", "margins", "closed_loop", "discrete_loop", "is_stable", "screen_step",
            "slow_mode_amplitude"]

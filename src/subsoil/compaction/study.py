@@ -24,6 +24,7 @@ import numpy as np
 from .kriging import MapGrid, krige_grid
 from .mapping import map_samples, write_products
 from .model import DraughtModel
+from .plot import plot_compare
 from .process import process_log
 from .settings import MappingSettings
 from .survey import SoilTruth, SurveySettings, drive_lines, realise_truth, records_as_log, simulate_records, \
@@ -104,8 +105,15 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
                 write_survey_log(log_path, rec, {"seed": seed, "field": j, "case": name})
                 outputs[f"log_{name}"] = str(log_path)
             logs[name] = records_as_log(rec, f"survey-{name}")
-        results.append(_map_cases(s, mapping, model, truth, logs, cases, resolution_m,
-                                  out / f"field-{j}" if out is not None and fields > 1 else out, seed, outputs))
+        field_out = out / f"field-{j}" if out is not None and fields > 1 else out
+        result, grids = _map_cases(s, mapping, model, truth, logs, cases, resolution_m, field_out, seed, outputs)
+        if field_out is not None and grids:
+            origin = tuple(next(iter(logs.values())).meta["field_origin_utm"])
+            note = f"field {j}, seed {seed}" + (" - illustrative draught model" if model.illustrative else "")
+            result.outputs["compare_png"] = str(plot_compare(field_out / "compare.png", truth, grids, result.rmse,
+                                                             origin, reference_depth_m=truth.reference_depth_m,
+                                                             note=note))
+        results.append(result)
     return results
 
 
@@ -116,6 +124,7 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
     points: dict = {c: None for c in CASES}
     warnings: list = []
     samples_c = None
+    grids = {}
     for case, log_name, depth_source in (("depth_ignored", "uncontrolled", "setpoint"),
                                          ("depth_corrected", "uncontrolled", "measured"),
                                          ("controlled", "controlled", "measured")):
@@ -129,6 +138,7 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
             continue
         rmse[case] = map_rmse(grid, truth, origin)
         points[case] = len(samples)
+        grids[case] = grid
         warnings += [f"{case}: {w}" for w in ([samples.warning()] if samples.warning() else []) + list(grid.warnings)]
         if out is not None:
             outputs[case] = write_products(out / case, samples, grid)
@@ -140,7 +150,7 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
         grid = krige_grid(px, py, true_at, res, mapping.kriging, bounds=bounds)
         rmse["noise_free"] = map_rmse(grid, truth, origin)
         points["noise_free"] = len(samples_c)
-    return FieldResult(seed, rmse, points, outputs, warnings)
+    return FieldResult(seed, rmse, points, outputs, warnings), grids
 
 
 def summarise(results: list[FieldResult]) -> dict:

@@ -1,0 +1,52 @@
+"""The paper's point as one figure: the true field beside the maps of (a), (b) and (c)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .kriging import MapGrid
+
+__all__ = ["plot_compare"]
+
+_TITLES = {"depth_ignored": "(a) no control, set depth assumed", "depth_corrected": "(b) no control, measured depth",
+           "controlled": "(c) depth control, measured depth"}
+
+
+def plot_compare(path: str | Path, truth, grids: dict[str, MapGrid], rmse: dict, origin_utm, *,
+                 reference_depth_m: float, note: str = "") -> Path:
+    """Truth and each case's map on one colour scale, field coordinates, RMSE in each title."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    cases = [c for c in _TITLES if c in grids]
+    lo, hi = np.nanpercentile(truth.bulk_density_ref, [1, 99])
+    fig, axes = plt.subplots(1 + len(cases), 1, figsize=(8, 2.3 * (1 + len(cases))), dpi=110, sharex=True,
+                             layout="constrained")
+    axes = np.atleast_1d(axes)
+    extent = (truth.x_m[0], truth.x_m[-1], truth.y_m[0], truth.y_m[-1])
+    im = axes[0].imshow(truth.bulk_density_ref, origin="lower", extent=extent, vmin=lo, vmax=hi, cmap="viridis")
+    axes[0].set_title(f"true dry bulk density at {reference_depth_m * 100:.0f} cm", fontsize=9)
+    for ax, case in zip(axes[1:], cases):
+        g = grids[case]
+        res = g.resolution_m
+        ext = (g.x_m[0] - res / 2 - origin_utm[0], g.x_m[-1] + res / 2 - origin_utm[0],
+               g.y_m[-1] - res / 2 - origin_utm[1], g.y_m[0] + res / 2 - origin_utm[1])
+        ax.imshow(g.value, origin="upper", extent=ext, vmin=lo, vmax=hi, cmap="viridis")
+        ax.set_title(f"{_TITLES[case]}: RMSE {rmse[case]:.3f} Mg m$^{{-3}}$", fontsize=9)
+    for ax in axes:
+        ax.set_ylabel("y [m]")
+        ax.set_xlim(extent[0], extent[1])
+        ax.set_ylim(extent[2], extent[3])
+    axes[-1].set_xlabel("x along the survey lines [m]")
+    cb = fig.colorbar(im, ax=list(axes), shrink=0.6, aspect=30)
+    cb.set_label("dry bulk density [Mg m$^{-3}$]")
+    if note:
+        fig.suptitle(note, fontsize=9)
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -61,12 +61,24 @@ def test_clod_coverage_is_the_boolean_model():
     base = _clean("field-b")
     h, k, lam = 0.03, 1.5, 4.0
     clods = dataclasses.replace(NO_CLODS, density=lam, height_median=h, height_gsd=1.0, height_max=0.1,
-                                length_per_height=k)
+                                length_per_height=k, length_gsd=1.0)
     surf = realise_field(dataclasses.replace(base, clods=clods), 400.0, batch=4, rng=np.random.default_rng(6))
     covered = (surf.clods > 0).mean()
     assert covered == pytest.approx(1 - math.exp(-lam * k * h), abs=0.02)
     assert surf.clods.max() == pytest.approx(h)
     assert surf.clods.min() == 0.0
+
+
+def test_clod_lengths_vary_log_normally():
+    # with a log-normal aspect ratio the mean clod length is k h exp(ln(gsd)^2 / 2); coverage of the
+    # Boolean model follows the mean length: 1 - exp(-lam E[L])
+    base = _clean("field-b")
+    h, k, gsd, lam = 0.03, 1.5, 1.5, 3.0
+    clods = dataclasses.replace(NO_CLODS, density=lam, height_median=h, height_gsd=1.0, height_max=0.1,
+                                length_per_height=k, length_gsd=gsd)
+    surf = realise_field(dataclasses.replace(base, clods=clods), 400.0, batch=4, rng=np.random.default_rng(16))
+    mean_length = k * h * math.exp(math.log(gsd) ** 2 / 2)
+    assert (surf.clods > 0).mean() == pytest.approx(1 - math.exp(-lam * mean_length), abs=0.02)
 
 
 def test_clod_heights_respect_truncation_and_median():

@@ -134,7 +134,8 @@ def _paint_max(layer: np.ndarray, rows, centres, half_widths, heights, shape, x0
 
 
 def _clods(p: ClodParams, x: np.ndarray, batch: int, rng: np.random.Generator) -> np.ndarray:
-    """Loose clods: Poisson centres, log-normal heights truncated at ``height_max``, half-ellipse shape."""
+    """Loose clods: Poisson centres, log-normal heights truncated at ``height_max``, log-normal
+    length/height ratios, half-ellipse shape."""
     layer = np.zeros((batch, x.size))
     if p.density == 0.0:
         return layer
@@ -148,7 +149,9 @@ def _clods(p: ClodParams, x: np.ndarray, batch: int, rng: np.random.Generator) -
         heights = p.height_median * np.exp(sigma * special.ndtri(u))
     else:
         heights = np.full(rows.size, min(p.height_median, p.height_max))
-    half = 0.5 * p.length_per_height * heights
+    # length = height x a log-normal aspect ratio (median length_per_height), drawn independently
+    aspect = p.length_per_height * np.exp(math.log(p.length_gsd) * rng.standard_normal(rows.size))
+    half = 0.5 * aspect * heights
     _paint_max(layer, rows, centres, half, heights, lambda u: np.sqrt(np.clip(1.0 - u * u, 0.0, 1.0)), x[0], dx)
     return layer
 

@@ -45,6 +45,8 @@ def test_compare_json(compared):
     assert obj["rmse"]["depth_ignored"] > 2 * max(obj["rmse"]["depth_corrected"], obj["rmse"]["controlled"])
     assert obj["controller"] == "pidf" and obj["illustrative"] is True
     assert obj["points"]["controlled"] > 200
+    with open(obj["outputs"]["compare_png"], "rb") as fh:
+        assert fh.read(4) == b"\x89PNG"
     for case in ("depth_ignored", "depth_corrected", "controlled"):
         for kind in ("gpkg", "geotiff", "png", "csv"):
             assert (out / case).exists() and obj["outputs"][case][kind].startswith(str(out))

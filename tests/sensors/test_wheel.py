@@ -216,3 +216,23 @@ def test_bad_step_arguments():
         sensor.step(st, np.full(1, 9.0), np.full(1, 0.45), sensor.prepare(surf), 0.01, np.random.default_rng(0))
     with pytest.raises(ModelError, match=r"batch must be a whole number >= 1, got 0"):
         sensor.initial_state(0, 0.45)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+from hypothesis.extra.numpy import arrays  # noqa: E402
+
+_profiles = arrays(np.float64, st.integers(5, 120), elements=st.floats(-0.1, 0.1, allow_nan=False))
+
+
+@settings(max_examples=60, deadline=None)
+@given(p=_profiles, lift=st.floats(-1.0, 1.0), extra=_profiles)
+def test_envelope_properties(p, lift, extra):
+    dx = 0.01
+    c = rolling_envelope(p, R, dx)
+    # never below the profile, touches it at its highest point, shifts with it, and is monotone
+    assert np.all(c >= p)
+    assert c.max() == pytest.approx(p.max())
+    np.testing.assert_allclose(rolling_envelope(p + lift, R, dx), c + lift, atol=1e-12)
+    higher = p + np.abs(np.resize(extra, p.size))
+    assert np.all(rolling_envelope(higher, R, dx) >= c - 1e-15)

@@ -1,7 +1,9 @@
 """Parametric fit: Jacobians, the hold, exact recovery, the twin acceptance and the coverage of std."""
 
-import control
+import dataclasses
 import re
+
+import control
 
 import numpy as np
 import pytest
@@ -75,6 +77,7 @@ def test_zero_integrator_and_delay_structures():
     fit = fit_frf(zoh_frf(sys), 1, 2, cost="nls")
     np.testing.assert_allclose(fit.zeros.real, [-3.0], rtol=1e-6)
     np.testing.assert_allclose(np.sort(fit.poles.real), [-4.0, -1.0], rtol=1e-6)
+    assert fit.stable and not dataclasses.replace(fit, poles=np.array([0.5, -4.0])).stable
     # relative degree 1 decays only as 1/w, so the aliases the approximate hold drops are larger
     # than for the hitch: about 1 % of the zero up to 3 Hz at 30 Hz
     approx = fit_frf(zoh_frf(sys), 1, 2, cost="nls", hold="zoh-approx")
@@ -82,6 +85,7 @@ def test_zero_integrator_and_delay_structures():
 
     integ = control.tf([0.2], [1, 2, 0])  # 0.2 / (s (s + 2))
     fit = fit_frf(zoh_frf(integ), 0, 1, cost="nls", integrator=True)
+    assert fit.stable  # the integrator's pole at 0 does not count as unstable
     np.testing.assert_allclose(fit.den, [1, 2, 0], atol=1e-7)
     np.testing.assert_allclose(fit.num, [0.2], rtol=1e-7)
     assert fit.dc_gain is None
@@ -110,7 +114,7 @@ def test_twin_acceptance_poles_and_dc_gain_within_2_percent(machine, settings):
     poles = np.sort(res.fit.poles.real)
     np.testing.assert_allclose(poles, [-3.711, -1.417], rtol=0.02)
     assert res.fit.dc_gain == pytest.approx(0.0375, rel=0.02)
-    assert res.fit.converged
+    assert res.fit.converged and res.fit.stable
     assert res.experiment.limits.within_limits
     # the tractor's 2.6-2.9 Hz modes lift |G| by 6 % at 1.1 Hz: a second-order model cannot follow,
     # and the ML cost says so (model error shows far above the noise)

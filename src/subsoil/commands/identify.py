@@ -125,6 +125,8 @@ def _table(res, args) -> str:
         lines.append(f"zero       {z.real:.4f}{f' {z.imag:+.4f}j' if z.imag else ''} 1/s")
     if fit.dc_gain is not None:
         lines.append(f"DC gain    {_pm(fit.dc_gain, fit.dc_gain_std, 'm/V')}")
+    if not fit.stable:
+        lines.append("WARNING: the fitted model has unstable poles; try lower orders (--order)")
     w = fit.whiteness
     lines.append(f"residuals: max |autocorrelation| {w['max_abs_r']:.3f} over {w['lags']} lags "
                  f"(95 % bound {w['bound_95']:.3f}): {'white' if w['white'] else 'NOT white'}")

@@ -114,6 +114,12 @@ class FitResult:
         return control.tf(self.num, self.den)
 
     @property
+    def stable(self) -> bool:
+        """All poles in the open left half plane (an integrator's pole at 0 allowed)."""
+        poles = self.poles[np.abs(self.poles) > 1e-12] if self.integrator else self.poles
+        return bool(np.all(poles.real < 0))
+
+    @property
     def cost_consistent(self) -> bool:
         return self.cost_band[0] <= self.cost <= self.cost_band[1]
 
@@ -131,7 +137,8 @@ class FitResult:
             "poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "pole_std": [[float(s.real), float(s.imag)] for s in self.pole_std],
             "zeros": [[float(z.real), float(z.imag)] for z in self.zeros],
-            "dc_gain": self.dc_gain, "dc_gain_std": self.dc_gain_std, "whiteness": self.whiteness,
+            "dc_gain": self.dc_gain, "dc_gain_std": self.dc_gain_std, "stable": self.stable,
+            "whiteness": self.whiteness,
         }
 
 

@@ -71,7 +71,17 @@ def test_lead_meets_angle_and_magnitude_conditions():
     assert abs(np.angle(loop)) == pytest.approx(math.pi, abs=1e-9)
     (z,), (p,) = d.zeros, d.poles
     assert p > z  # a lead, not a lag
-    assert z == pytest.approx(1.417, rel=1e-3)  # first choice: cancel the slow plant pole
+    # of the zeros that meet the specs the lead takes the least static error, and that is below the
+    # P controller's 20 %: the paper's "no trade-off between overshoot and static error"
+    assert d.metrics["steady_state_error"] < design_p(GT, 0.5).metrics["steady_state_error"]
+    s = control.tf("s")
+    for z_other in (1.417, 2.5):  # e.g. cancelling the slow plant pole: more static error
+        p_other = -(d.design_point.real) + d.design_point.imag / math.tan(
+            -float(np.angle(np.exp(1j * (-math.pi - np.angle(evaluate(GT * (s + z_other), d.design_point)))))))
+        c = (s + z_other) / (s + p_other)
+        k = 1 / abs(evaluate(c * GT, d.design_point))
+        err = 1 / (1 + k * control.dcgain(c * GT))
+        assert d.metrics["steady_state_error"] < err
 
 
 def test_pidf_filter_corner_at_or_above_sensor_bandwidth():

@@ -104,7 +104,9 @@ def run(args) -> int:
     if args.out:
         lti.save_model(args.out, _jsonable(obj))
         progress(args, f"wrote {args.out}")
-    if args.plot and obj["type"] != "none":
+    if args.plot and obj["type"] == "none":
+        progress(args, "no figure for type none (nothing was designed)")
+    elif args.plot:
         from ..design.plot import plot_design  # noqa: PLC0415 (matplotlib only when asked)
 
         plot_design(obj, args.plot)

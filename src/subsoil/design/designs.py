@@ -6,9 +6,11 @@ the last real zero (or, for the lead, pole) comes from the angle condition at th
 
 - **P**: ``C = k``; ``k`` where the locus meets the damping line (two real poles: a vertical locus
   through their midpoint, so the settling time is fixed by the plant).
-- **lead**: ``C = k (s + z)/(s + p)``; the zero first cancels the slowest plant pole (leaving a
-  second-order loop, whose step meets the specs exactly), otherwise zeros are tried on a grid; the
-  pole follows from the angle condition, and ``p > z`` makes it a lead.
+- **lead**: ``C = k (s + z)/(s + p)``; zeros are tried from cancelling the slowest plant pole (which
+  leaves a second-order loop that meets the specs exactly) over a grid; the pole follows from the
+  angle condition, ``p > z`` makes it a lead, and of the zeros that meet the specs the one with the
+  highest static loop gain (least static error: the paper's point that the lead needs no
+  overshoot/static-error trade-off) is chosen.
 - **PID**: ``C = k (s + z_I)(s + z_D)/s``; the PI zero near the origin (Nise: a tenth of the design
   point's real part first), the PD zero from the angle condition.
 - **PIDF**: ``C = k (s + z_I)(s + z_D)/(s (s + p_f))``, the derivative filter pole ``p_f = 1/tf``
@@ -91,7 +93,10 @@ def _meets(metrics: dict, specs: Specs, dd: DesignDefaults) -> bool:
 
 
 def _describe(m: dict) -> str:
-    return f"Ts {m['settling_time_s']:.3f} s, overshoot {m['overshoot_pct']:.1f} %"
+    text = f"Ts {m['settling_time_s']:.3f} s, overshoot {m['overshoot_pct']:.1f} %"
+    if abs(m.get("steady_state_error", 0.0)) > 1e-9:
+        text += f", static error {100 * m['steady_state_error']:.1f} %"
+    return text
 
 
 def design_p(plant, zeta: float = 0.5, *, specs: Specs | None = None) -> Design:
@@ -189,19 +194,35 @@ def _evaluate(ng, dg, cand: _Candidate, horizon: float, s_d: complex):
 
 
 def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float | None,
-            filters: list[float | None]) -> Design:
-    """Try the first-choice free factor, then the grid, for each filter pole and design point."""
+            filters: list[float | None], prefer: str = "slack") -> Design:
+    """Try the first-choice free factor, then the grid, for each filter pole and design point.
+
+    Candidates that meet the nominal specs rank before those that only meet them within the
+    acceptance tolerance; within a tier ``prefer="slack"`` takes the most margin to the limits and
+    ``prefer="gain"`` the highest static loop gain (least static error, for controllers without an
+    integrator), in which case the first choice does not short-cut the search.
+    """
     ng, dg = _polys(g)
     acc = dd.acceptance
     ts_max = specs.settling_time_s * (1.0 + acc.settling_time_rel)
     os_max = specs.target_overshoot_pct + acc.overshoot_abs
+
+    def rank(ts: float, os_: float, slack: float, cand: _Candidate) -> tuple[int, float]:
+        nominal = ts <= specs.settling_time_s and os_ <= specs.target_overshoot_pct
+        if prefer == "gain":
+            nc, dc = cand.polys()
+            score = abs(np.polyval(ng, 0.0) * np.polyval(nc, 0.0) / (np.polyval(dg, 0.0) * np.polyval(dc, 0.0)))
+        else:
+            score = slack
+        return (0 if nominal else 1, -score)
+
     notes: list[str] = []
     reasons: set[str] = set()
     best_fail: tuple[float, tuple[float, float], str] | None = None
     first_level = True
     for points in _levels(specs, dd):
         for pf in filters:
-            ranked: list[tuple[float, _Candidate, complex, str]] = []
+            ranked: list[tuple[tuple, _Candidate, complex, str]] = []
             for s_d, where in points:
                 grid = list(_zero_grid(specs, dd))
                 if first is not None:
@@ -221,18 +242,18 @@ def _search(kind: str, g, specs: Specs, dd: DesignDefaults, make, first: float |
                         continue
                     slack = min(1.0 - ts / ts_max, 1.0 - os_ / os_max)
                     if i == 0 and first is not None and first_level and pf == filters[0]:
-                        if slack >= 0:  # Nise's first choice works: take it as it is
-                            ranked = [(math.inf, cand, s_d, where)]
+                        if slack >= 0 and prefer == "slack":  # Nise's first choice works: take it
+                            ranked = [((-1, 0.0), cand, s_d, where)]
                             break
                         notes.append(f"first choice (free factor {x:.4g}) misses the specs: Ts {ts:.3f} s, "
                                      f"overshoot {os_:.1f} %")
                     if slack >= 0:
-                        ranked.append((slack, cand, s_d, where))
+                        ranked.append((rank(ts, os_, slack, cand), cand, s_d, where))
                     elif best_fail is None or slack > best_fail[0]:
                         best_fail = (slack, (ts, os_), where)
-                if ranked and ranked[0][0] == math.inf:
+                if ranked and ranked[0][0][0] == -1:
                     break
-            for _slack_value, cand, s_d, where in sorted(ranked, key=lambda t: -t[0]):
+            for _key, cand, s_d, where in sorted(ranked, key=lambda t: t[0]):
                 d = _finish(kind, g, specs, s_d, cand)
                 if _meets(d.metrics, specs, dd):
                     filt = f", D filter corner {pf / (2 * math.pi):.3g} Hz" if pf else ""
@@ -304,7 +325,7 @@ def design_lead(plant, specs: Specs, *, defaults: DesignDefaults | None = None) 
     poles = np.atleast_1d(control.poles(g))
     real = sorted(-p.real for p in poles if abs(p.imag) <= 1e-9 * abs(p))
     first = real[0] if real else None  # cancel the slowest real plant pole
-    return _search("lead", g, specs, dd, _lead_make, first, [None])
+    return _search("lead", g, specs, dd, _lead_make, first, [None], prefer="gain")
 
 
 def design_pid(plant, specs: Specs, *, defaults: DesignDefaults | None = None) -> Design:

@@ -48,14 +48,13 @@ def plot_design(obj: dict, path: str | Path) -> None:
     r = np.array([0.0, extent])
     ax_rl.plot(-r * math.cos(theta), r * math.sin(theta), "C2--", lw=1, label=f"damping {zeta:.3g}")
     ax_rl.plot(-r * math.cos(theta), -r * math.sin(theta), "C2--", lw=1)
+    ys = np.linspace(-extent, extent, 200)
+    edge = -np.abs(ys) / math.tan(theta)  # inside the damping wedge: x <= -|y| / tan(acos zeta)
     if specs.get("sigma"):
         sig = specs["sigma"]
         ax_rl.axvline(-sig, color="C1", ls="--", lw=1, label=f"real part -4/Ts = {-sig:.3g}")
-        # the spec region: left of -sigma and inside the damping wedge
-        ys = np.linspace(-extent, extent, 200)
-        wedge = np.abs(ys) / math.tan(theta)
-        ax_rl.fill_betweenx(ys, -extent * 1.2, np.minimum(-sig, -wedge), color="C2", alpha=0.15,
-                            label="spec region")
+        edge = np.minimum(-sig, edge)  # and left of -4/Ts
+    ax_rl.fill_betweenx(ys, -extent * 1.2, edge, color="C2", alpha=0.15, label="spec region")
     ax_rl.plot([sd.real], [sd.imag], "r*", ms=12, label="design point")
     ax_rl.set_xlim(-extent * 1.2, max(0.2 * extent, 1.0))
     ax_rl.set_ylim(-extent, extent)

@@ -4,7 +4,6 @@ import dataclasses
 import re
 
 import control
-
 import numpy as np
 import pytest
 

@@ -51,3 +51,12 @@ def test_parse_orders_by_time():
     f = parse_nmea(rows)
     np.testing.assert_array_equal(f.t_s, [0.0, 0.1, 0.2])
     assert np.all(np.diff(f.lat_deg) > 0)
+
+
+def test_rmc_only_log_falls_back_to_rmc_positions():
+    rows = [(0.1 * k, format_rmc(WHEN + dt.timedelta(seconds=0.1 * k), 50.86 + k * 1e-6, 4.68, speed_m_s=1.5,
+                                 course_deg=0.0)) for k in range(5)]
+    f = parse_nmea(rows)
+    assert len(f) == 5 and np.all(f.quality == -1) and np.all(np.isnan(f.hdop))
+    np.testing.assert_allclose(f.lat_deg, 50.86 + np.arange(5) * 1e-6, atol=2e-9)
+    np.testing.assert_allclose(f.speed_m_s, 1.5, atol=1e-3)

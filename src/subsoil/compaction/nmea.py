@@ -116,11 +116,13 @@ def parse_nmea(rows) -> GnssFixes:
     """Parse ``(t_s, sentence)`` rows (as a run log keeps them) into :class:`GnssFixes`.
 
     Malformed sentences (bad checksum, missing checksum, unparsable fields) and fix-less epochs are
-    skipped and counted in ``counts``; nothing raises for bad lines. Positions come from GGA only
-    (it carries the fix quality and HDOP a map is judged by).
+    skipped and counted in ``counts``; nothing raises for bad lines. Positions come from GGA (it
+    carries the fix quality and HDOP a map is judged by); a log without any GGA falls back to the RMC
+    positions, with quality -1 (unknown) and NaN HDOP.
     """
     gga: list[tuple] = []
     rmc: dict[float, tuple[float, float]] = {}
+    rmc_fixes: list[tuple] = []
     n = {"gga": 0, "rmc": 0, "malformed": 0, "no_fix": 0, "other": 0}
     for t, text in rows:
         try:
@@ -141,12 +143,14 @@ def parse_nmea(rows) -> GnssFixes:
                     continue
                 speed = _float(msg.spd_over_grnd) / KNOTS_PER_M_S
                 rmc[round(_seconds_of_day(msg.timestamp), 2)] = (speed, _float(msg.true_course))
+                rmc_fixes.append((float(t), float(msg.latitude), float(msg.longitude), -1, np.nan, np.nan, np.nan,
+                                  _seconds_of_day(msg.timestamp)))
                 n["rmc"] += 1
             else:
                 n["other"] += 1
         except (pynmea2.ParseError, pynmea2.ChecksumError, ValueError, TypeError, AttributeError):
             n["malformed"] += 1
-    arr = np.array(gga, dtype=float).reshape(-1, 8)
+    arr = np.array(gga or rmc_fixes, dtype=float).reshape(-1, 8)
     arr = arr[np.argsort(arr[:, 0], kind="stable")]
     spd = np.array([rmc.get(round(s, 2), (np.nan, np.nan)) for s in arr[:, 7]], dtype=float).reshape(-1, 2)
     return GnssFixes(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3].astype(int), arr[:, 4], arr[:, 5], arr[:, 6],

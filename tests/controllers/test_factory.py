@@ -89,3 +89,20 @@ def test_bad_lead_json(designs):
 def test_missing_file(tmp_path):
     with pytest.raises(DataError, match="no such controller file$"):
         load_controller(tmp_path / "nope.json")
+
+
+def test_none_manual_and_fault(designs):
+    c = from_json(designs["none"])
+    c.set_manual(np.array([2.0, 12.0]))
+    np.testing.assert_array_equal(c.step(np.array([0.1, 0.1]), 0.15, 1 / 30), [2.0, 10.0])
+    c.set_auto()
+    c.step(np.array([np.nan, 0.1]), 0.15, 1 / 30)
+    c.step(np.array([0.1, 0.1]), 0.15, 1 / 30)
+    assert list(c.fault) == [True, False]
+
+
+def test_pidf_json_reports_filter_n(designs):
+    f = designs["pidf"]["derivative_filter"]
+    g = designs["pidf"]["gains"]
+    assert f["n"] == pytest.approx(g["kd"] / g["kp"] / g["tf"], rel=1e-12)
+    assert f["corner_hz"] >= 1.3

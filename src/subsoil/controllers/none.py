@@ -12,6 +12,8 @@ __all__ = ["NoController"]
 class NoController:
     """Holds ``v_nominal`` (V) whatever the depth; manual mode outputs the manual command.
 
+    ``fault`` latches (until :meth:`reset`) for elements whose input was not finite, like the others.
+
     It keeps the :class:`~subsoil.controllers.base.Controller` interface so the uncontrolled runs
     go through the same loop as the controlled ones.
     """
@@ -42,6 +44,7 @@ class NoController:
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
         shape = np.broadcast_shapes(np.shape(measurement), np.shape(setpoint))
-        self.fault = ~(np.isfinite(np.asarray(measurement, float)) & np.isfinite(np.asarray(setpoint, float)))
+        bad = ~(np.isfinite(np.asarray(measurement, float)) & np.isfinite(np.asarray(setpoint, float)))
+        self.fault = np.broadcast_to(bad, shape) | (self.fault if np.shape(self.fault) == shape else False)
         level = self.v_nominal if self._manual is None else self._manual
         return np.array(np.broadcast_to(level, shape), float)

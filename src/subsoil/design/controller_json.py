@@ -156,6 +156,10 @@ def to_controller_json(d: Design, g, *, fs: float, method: str, limits: dict, v_
     }
     if d.gains is not None:
         obj["gains"] = d.gains.as_dict()
+        if d.gains.tf > 0 and d.gains.kp > 0:
+            # the usual N = Td / tf with Td = kd / kp, and the filter corner, for the reader
+            obj["derivative_filter"] = {"n": d.gains.kd / d.gains.kp / d.gains.tf,
+                                        "corner_hz": 1.0 / (2.0 * math.pi * d.gains.tf)}
     for key, words in (("predicted_discrete", f"the discrete loop at {fs:g} Hz"),
                        ("predicted_delay", "the discrete loop with one sample of delay")):
         if not obj[key]["stable"]:

@@ -4,6 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# One BLAS thread per process: on 2 cores with two test workers, threaded OpenBLAS only spins.
+export OPENBLAS_NUM_THREADS := 1
 
 .PHONY: demo test bench clean
 

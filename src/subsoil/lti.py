@@ -76,8 +76,12 @@ def to_json(sys: Any, *, input: str = "V", output: str = "m", meta: dict | None 
     }
 
 
-def from_json(obj: Any, where: str = "model") -> control.TransferFunction:
-    """TransferFunction from a model JSON object, checked field by field."""
+def from_json(obj: Any, where: str = "model", *, allow_improper: bool = False) -> control.TransferFunction:
+    """TransferFunction from a model JSON object, checked field by field.
+
+    ``allow_improper`` admits a numerator of higher order than the denominator (an ideal PID's C(s));
+    plants are always proper.
+    """
     if not isinstance(obj, dict):
         raise DataError(f"{where}: a model JSON object is expected")
     if obj.get("kind") != "tf":
@@ -86,7 +90,7 @@ def from_json(obj: Any, where: str = "model") -> control.TransferFunction:
     den = _coeffs(obj.get("den"), "den", where)
     if den[0] == 0.0:
         raise DataError(f"{where}: leading coefficient of 'den' is zero")
-    if len(num) > len(den):
+    if len(num) > len(den) and not allow_improper:
         raise DataError(f"{where}: improper model (numerator order above denominator order)")
     dt = obj.get("dt", 0)
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or dt < 0 or not math.isfinite(dt):

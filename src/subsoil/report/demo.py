@@ -107,7 +107,7 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
         plot_design(obj, out / "controllers" / f"{kind}.png")
         controllers[kind] = from_json(obj)
         c, d = obj["predicted"], obj["predicted_discrete"]
-        cs = factored(model_from_json(obj["continuous"]))
+        cs = factored(model_from_json(obj["continuous"], allow_improper=True))
         md.append(f"| {kind} | `{cs}` | {c['settling_time_s']:.2f} / {d['settling_time_s']:.2f} | "
                   f"{c['overshoot_pct']:.1f} / {d['overshoot_pct']:.1f} | {100 * c['steady_state_error']:.1f} |")
     md += ["", "Root loci and step responses: " + ", ".join(f"[{k}](controllers/{k}.png)" for k in DESIGNED), ""]

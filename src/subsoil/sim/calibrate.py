@@ -94,7 +94,7 @@ def calibrate_surface(machine: Machine, field: FieldParams, trial: TrialSpec, *,
     lo = np.log([p.low for p in free])
     hi = np.log([p.high for p in free])
     start = np.clip(np.log([getattr(getattr(field, p.section), p.key) for p in free]), lo, hi)
-    least_squares(residuals, start, bounds=(lo, hi), diff_step=0.02, xtol=1e-3, ftol=1e-3, max_nfev=max_evaluations)
+    least_squares(residuals, start, bounds=(lo, hi), diff_step=0.02, x_scale="jac", xtol=1e-6, ftol=1e-6, gtol=1e-8, max_nfev=max_evaluations)
 
     def misfit(h):
         return sum(math.log(max(h[1][m], 1e-6) / targets[m]) ** 2 for m in targets)

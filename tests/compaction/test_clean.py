@@ -13,7 +13,11 @@ def test_gates(mapping):
     depth = np.array([0.15, 0.15, 0.15, 0.15, 0.02, np.nan])
     mask, counts = gate_mask(speed, depth, p)
     np.testing.assert_array_equal(mask, [True, False, False, True, False, False])
-    assert counts == {"speed_gate": 2, "depth_gate": 2}
+    assert counts == {"speed_gate": 2, "depth_gate": 2, "draught_gate": 0}
+    draught = np.array([2500.0, 2500.0, 2500.0, 150.0, 2500.0, 0.0])
+    mask, counts = gate_mask(speed, depth, dataclasses.replace(p, min_draught=200.0), draught)
+    np.testing.assert_array_equal(mask, [True, False, False, False, False, False])
+    assert counts == {"speed_gate": 2, "depth_gate": 2, "draught_gate": 1}
 
 
 def test_trim_removes_only_outliers():

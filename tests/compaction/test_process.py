@@ -29,21 +29,24 @@ def test_noiseless_log_recovers_true_density_at_the_tine():
     lines = synthetic_lines(s.survey, amplitude_m=0.04)
     rec = simulate_records(s, truth, lines, rng=np.random.default_rng(2), controller_json=None)
     log = records_as_log(rec)
-    smp = process_log(log, MODEL, dataclasses.replace(_proc(), trim_sd=10.0))
+    smp = process_log(log, MODEL, dataclasses.replace(_proc(s), trim_sd=10.0))
     e0, n0 = _origin(log)
     true_rho, _, _ = truth.at(smp.points["easting_m"] - e0, smp.points["northing_m"] - n0)
     # position exact to ~1e-6 m; density error from bilinear truth over a 0.5 m grid is ~0
     np.testing.assert_allclose(smp.points["bulk_density_ref"], true_rho, atol=2e-4)
     assert len(smp) == rec.cycles["t_s"].size  # nothing lost
     # the tine's depth wandered 4 cm: ignoring it must show, using it must not
-    ign = process_log(log, MODEL, dataclasses.replace(_proc(), trim_sd=10.0), depth_source="setpoint")
+    ign = process_log(log, MODEL, dataclasses.replace(_proc(s), trim_sd=10.0), depth_source="setpoint")
     assert np.max(np.abs(ign.points["bulk_density_ref"] - true_rho)) > 0.2
 
 
-def _proc():
+def _proc(s=None):
+    """The mapping preset's processing, told the soil's mean depth gradient (as cores at two depths would)."""
     from subsoil.compaction.settings import load_mapping_settings
 
-    return load_mapping_settings().processing
+    p = load_mapping_settings().processing
+    s = s or small_settings()
+    return dataclasses.replace(p, depth_gradient=s.soil.bulk_density_depth_gradient)
 
 
 def test_spade_checks_remove_a_sinkage_bias():
@@ -60,9 +63,10 @@ def test_spade_checks_remove_a_sinkage_bias():
     assert np.sqrt(np.mean((smp.points["bulk_density_ref"] - true_rho) ** 2)) < 1e-3
     # reading 6 mm too deep credits depth with draught that is density's: at 15 cm the model's depth
     # term grows by 0.0111 ((15.6)^2 - 15^2) kN, worth /5 Mg m^-3, and the depth correction takes off
-    # another 0.5 * 0.006: the density comes out low by their sum
+    # another g * 0.006: the density comes out low by their sum
+    g = s.soil.bulk_density_depth_gradient
     bias = np.mean(forced.points["bulk_density_ref"] - true_rho[: len(forced)])
-    assert bias == pytest.approx(-(0.0111 * (15.6**2 - 15.0**2) / 5.0 + 0.5 * 0.006), rel=0.03)
+    assert bias == pytest.approx(-(0.0111 * (15.6**2 - 15.0**2) / 5.0 + g * 0.006), rel=0.03)
 
 
 @pytest.fixture()

@@ -60,7 +60,8 @@ def _text(summary: dict) -> str:
         f"depth: {summary['depth_source']}, sinkage correction {summary['depth_offset_m'] * 1000:.1f} mm "
         f"({c.get('depth_checks', 0)} depth checks)",
         f"cycles {c['cycles']}: gnss gap {c['gnss_gap']}, NaN {c['nan_values']}, hdop {c['hdop']}, "
-        f"speed gate {c['speed_gate']}, depth gate {c['depth_gate']}, trimmed {c['trimmed']}",
+        f"speed gate {c['speed_gate']}, depth gate {c['depth_gate']}, draught gate {c['draught_gate']}, "
+        f"trimmed {c['trimmed']}",
     ]
     if summary["calibration"]:
         cal = summary["calibration"]

@@ -19,17 +19,20 @@ from .settings import ProcessingParams
 __all__ = ["gate_mask", "trim_mask", "thin_mask", "thin_windows", "window_means"]
 
 
-def gate_mask(speed_m_s, depth_m, p: ProcessingParams) -> tuple[np.ndarray, dict[str, int]]:
-    """Samples within the speed and depth gates; returns (mask, counts of each gate's rejections).
+def gate_mask(speed_m_s, depth_m, p: ProcessingParams, draught_n=None) -> tuple[np.ndarray, dict[str, int]]:
+    """Samples within the speed, depth and draught gates; returns (mask, rejections of each gate).
 
     A NaN speed passes the speed gate (a logger without speed is not a reason to lose the data);
-    a NaN depth fails the depth gate.
+    a NaN depth fails the depth gate. Each sample is counted at the first gate it fails.
     """
     speed = np.asarray(speed_m_s, float)
     depth = np.asarray(depth_m, float)
     speed_ok = ~((speed < p.min_speed) | (speed > p.max_speed))
     depth_ok = (depth >= p.min_depth) & (depth <= p.max_depth)
-    return speed_ok & depth_ok, {"speed_gate": int(np.sum(~speed_ok)), "depth_gate": int(np.sum(speed_ok & ~depth_ok))}
+    draught_ok = np.ones_like(speed_ok) if draught_n is None else np.asarray(draught_n, float) >= p.min_draught
+    counts = {"speed_gate": int(np.sum(~speed_ok)), "depth_gate": int(np.sum(speed_ok & ~depth_ok)),
+              "draught_gate": int(np.sum(speed_ok & depth_ok & ~draught_ok))}
+    return speed_ok & depth_ok & draught_ok, counts
 
 
 def trim_mask(values, k_sd: float) -> np.ndarray:

@@ -258,7 +258,7 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     e, n, head, qual, hdop = place.easting_m, place.northing_m, place.heading_deg, place.quality, place.hdop
     hdop_ok = ~(hdop > p.max_hdop)
     counts["hdop"] = int((~hdop_ok).sum())
-    gate, gcounts = gate_mask(cyc["speed_m_s"][idx], depth[idx], p)
+    gate, gcounts = gate_mask(cyc["speed_m_s"][idx], depth[idx], p, cyc["draught_n"][idx])
     counts.update(gcounts)
     keep = hdop_ok & gate
     idx, e, n, head, qual, hdop = idx[keep], e[keep], n[keep], head[keep], qual[keep], hdop[keep]

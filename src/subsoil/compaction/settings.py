@@ -30,6 +30,7 @@ class ProcessingParams:
     antenna_to_tine: float = param("m", doc="tine distance behind the GNSS antenna along the heading")
     min_speed: float = param("m/s", ge=0)
     max_speed: float = param("m/s", gt=0)
+    min_draught: float = param("N", ge=0, doc="less draught: tine out of the soil or model below its range")
     min_depth: float = param("m", ge=0)
     max_depth: float = param("m", gt=0)
     trim_sd: float = param("1", gt=0, doc="outlier trim in standard deviations")

@@ -16,6 +16,7 @@ depth, over the map cells whose centres lie in the field.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,6 +70,10 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     case. ``controller`` is the run-time controller of (c). With ``out_dir`` the first field's run logs
     and every case's map products are written under it.
     """
+    # the map is given the field's true *mean* depth gradient, as cores at two depths would give it; what
+    # it cannot know is how the gradient varies over the field (zones.depth_gradient_sd)
+    mapping = dataclasses.replace(mapping, processing=dataclasses.replace(
+        mapping.processing, depth_gradient=s.soil.bulk_density_depth_gradient))
     root = np.random.SeedSequence(seed)
     terrain_seq, *field_seqs = root.spawn(1 + int(fields))
     terrain_seed = int(terrain_seq.generate_state(1)[0])

@@ -89,14 +89,24 @@ class SurveySettings:
     soil: SoilParams
 
 
-def load_survey_settings(name_or_path: str | Path = "survey") -> SurveySettings:
-    """The survey preset (default the shipped ``survey``)."""
+def load_survey_settings(name_or_path: str | Path = "survey", *, field_soil: bool = False) -> SurveySettings:
+    """The survey preset (default the shipped ``survey``).
+
+    The soil truth is the survey preset's own ``[soil]``; with ``field_soil=True`` the ``[soil]`` of the
+    field preset named in ``[survey] field_preset`` replaces it when that preset has one.
+    """
     table, where = read_compaction_preset(name_or_path)
     out = {}
     for name, cls in (("survey", SurveyParams), ("zones", ZoneParams), ("soil", SoilParams)):
         if name not in table:
             raise ConfigError(f"{where}: missing section '[{name}]'")
         out[name] = build(cls, table[name], where=where, section=name)
+    if field_soil:
+        from ..plant.field import load_field  # noqa: PLC0415
+
+        soil = getattr(load_field(out["survey"].field_preset), "soil", None)
+        if soil is not None:
+            out["soil"] = soil
     return SurveySettings(**out)
 
 

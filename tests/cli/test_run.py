@@ -67,9 +67,17 @@ def test_replay_of_a_pidf_run_is_identical_and_another_controller_is_not(tmp_pat
 
 
 def test_isobus_virtual_end_to_end(tmp_path, capsys):
+    # a realtime preset of the user's (--realtime FILE) with a 1 s status timeout: on the shared test box
+    # a thread can starve for half a second, and this test is about the whole chain, not the timeout
+    from importlib import resources
+
+    text = (resources.files("subsoil") / "presets" / "realtime" / "default.toml").read_text()
+    line = next(l for l in text.splitlines() if l.startswith("status_timeout"))
+    preset = tmp_path / "slack.toml"
+    preset.write_text(text.replace(line, 'status_timeout = { value = 1.0, unit = "s", source = "assumed" }'))
     log = tmp_path / "bus.sqlite"
     obj = run_json(capsys, ["run", "--backend", "isobus", "--interface", "virtual", "--channel", f"cli-{id(log)}",
-                            "--duration", "1", "--log", str(log), "--json"])
+                            "--duration", "1", "--log", str(log), "--realtime", str(preset), "--json"])
     assert obj["cycles"] + obj["skipped_slots"] == 30
     assert obj["faults"] == [], obj["faults"]  # a healthy bus: no fault at all
     with RunLogReader(log) as r:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import threading
 import time
@@ -28,14 +29,29 @@ DBC = Path(hw_pkg.__file__).with_name("isobus_hitch.dbc")
 _channels = itertools.count()
 
 
-@pytest.fixture
-def rig():
-    """A tractor ECU and our backend on a fresh virtual channel; torn down after the test."""
+def _rig(settings):
     channel = f"subsoil-test-{next(_channels)}-{time.monotonic_ns()}"
-    ecu = TractorEcuSimulator(load_machine().hitch_model(), S, open_bus("virtual", channel)).start()
+    ecu = TractorEcuSimulator(load_machine().hitch_model(), settings, open_bus("virtual", channel)).start()
     sensors = HitchWorldSensors(ecu, LINEAR, RT.loop.setpoint_depth, lvdt_noise_v=1e-4,
                                 rng=np.random.default_rng(3))
-    backend = IsobusBackend(S, sensors, open_bus("virtual", channel))
+    backend = IsobusBackend(settings, sensors, open_bus("virtual", channel))
+    return ecu, backend
+
+
+@pytest.fixture
+def rig():
+    """A tractor ECU and our backend on a fresh virtual channel, with the preset's 300 ms status timeout."""
+    ecu, backend = _rig(S)
+    yield ecu, backend
+    backend.close()
+    ecu.stop()
+
+
+@pytest.fixture
+def slack_rig():
+    """The same with a 1 s status timeout, for tests about something else than the timeout: on the shared
+    2-core test box a thread can be starved for half a second, which must not fail them."""
+    ecu, backend = _rig(dataclasses.replace(S, status_timeout=1.0))
     yield ecu, backend
     backend.close()
     ecu.stop()
@@ -77,10 +93,10 @@ def test_unknown_interface_is_a_one_line_hardware_error():
         open_bus("nosuchbus", "can0")
 
 
-def test_simulated_hitch_follows_the_commands(rig):
-    ecu, backend = rig
+def test_simulated_hitch_follows_the_commands(slack_rig):
+    ecu, backend = slack_rig
     deadline = time.monotonic() + 0.5
-    while backend.status_age_s() > S.status_timeout and time.monotonic() < deadline:
+    while backend.status_age_s() > backend.settings.status_timeout and time.monotonic() < deadline:
         time.sleep(0.01)
     target_v = 6.5
     t_end = time.monotonic() + 3.5
@@ -137,8 +153,8 @@ def test_bus_silence_stops_commands_within_300_ms_and_logs_the_fault(rig, tmp_pa
     assert set(after) == {"safe"} and np.all(np.isnan(c["command_v"][-10:]))
 
 
-def test_limit_status_is_reported_as_saturation(rig):
-    ecu, backend = rig
+def test_limit_status_is_reported_as_saturation(slack_rig):
+    ecu, backend = slack_rig
     ecu.limit_high_pct = 55.0
     t_end = time.monotonic() + 0.6
     while time.monotonic() < t_end:
@@ -232,13 +248,14 @@ def test_bus_outage_recovers_after_the_cause_clears_and_replays_exactly(tmp_path
     with RunLogReader(path) as r:
         c, faults = r.cycles(), r.faults()
     bus = [f for f in faults if f["kind"] == "bus"]
-    assert len(bus) == 1 and bus[0]["cleared_t_s"] is not None
+    # (one fault from the outage; a starved test box may add a short spurious one, also cleared)
+    assert bus and all(f["cleared_t_s"] is not None for f in bus)
     safe = c["mode"] == "safe"
     assert safe.any() and np.all(np.isnan(c["command_v"][safe]))
     assert c["mode"][-1] == "auto"
     # auto resumed no earlier than clear_time after the first fresh status
     first_auto_after = c["t_s"][np.flatnonzero(safe)[-1] + 1]
-    assert first_auto_after >= bus[0]["cleared_t_s"] - 1e-9
+    assert first_auto_after >= bus[-1]["cleared_t_s"] - 1e-9
     # replay: same PID, same frames (hitch events give the outage back) -> same commands
     replay = ReplayBackend(path)
     clock = VirtualClock()

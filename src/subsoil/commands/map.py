@@ -74,7 +74,7 @@ def _text(summary: dict) -> str:
     if summary["variogram"]:
         v = summary["variogram"]
         lines.append(f"variogram: {v['model']}, sill {v['sill']:.4g}, nugget {v['nugget']:.3g} (Mg m^-3)^2, "
-                     f"range {v['len_scale_m']:.1f} m, R^2 {v['r2']:.2f}")
+                     f"integral scale {v['integral_scale_m']:.1f} m, R^2 {v['r2']:.2f}")
     if g["bulk_density_mean"] is not None:
         lines.append(f"grid {g['nx']} x {g['ny']} at {g['resolution_m']:g} m: bulk density "
                      f"{g['bulk_density_min']:.3f}..{g['bulk_density_max']:.3f}, mean {g['bulk_density_mean']:.3f} Mg m^-3")

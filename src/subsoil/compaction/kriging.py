@@ -68,7 +68,8 @@ class Variogram:
 
     def to_dict(self) -> dict:
         return {"model": self.name, "sill": float(self.model.var), "nugget": float(self.model.nugget),
-                "len_scale_m": float(self.model.len_scale), "r2": float(self.r2)}
+                "len_scale_m": float(self.model.len_scale), "integral_scale_m": float(self.model.integral_scale),
+                "r2": float(self.r2)}
 
 
 def fit_variogram(x_m, y_m, values, params: KrigingParams, *, seed: int = 0) -> Variogram:

@@ -220,13 +220,28 @@ def _run(args, stack: contextlib.ExitStack) -> int:
                            commit_interval_s=rt.log.commit_interval)
         stack.callback(log.close)
     display = None
+    last: dict = {"t_s": 0.0, "command_v": None}
+
+    def on_cycle(rec) -> None:
+        last["t_s"], last["command_v"] = rec.t_s, rec.command_v
+        if display is not None:
+            display(rec)
+
     if sys.stdout.isatty() and not args.json:
         display = _Display(rate, args.backend)
     loop = ControlLoop(backend, controller, conversion, supervisor, rate_hz=rate, setpoint_m=setpoint, log=log,
                        clock=virtual_clock or time.monotonic,
                        sleep=virtual_clock.sleep if virtual_clock else time.sleep,
                        busy_wait_s=0.0 if virtual_clock else rt.loop.busy_wait,
-                       on_cycle=display)
+                       on_cycle=on_cycle)
+    if display is not None:  # operator override from the keyboard, next to the live view
+        from ..hardware.operator import HELP, OperatorKeys  # noqa: PLC0415
+
+        keys = OperatorKeys(supervisor, rt.safety.raise_command, lambda: last["command_v"], loop.stop,
+                            on_event=(lambda key, text: log.event(last["t_s"], "operator", text)) if log else None)
+        if keys.start():
+            stack.callback(keys.stop)
+            progress(args, f"subsoil run: {HELP}")
     # Ctrl-C: finish the cycle, stop commanding, close the log (the loop's finally does the first two)
     interrupted = threading.Event()
     old_handler = None

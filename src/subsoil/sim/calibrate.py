@@ -5,8 +5,11 @@ ISO 8608 level and exponent, or the clods the paper blames for field B's short-w
 only against the figures marked ``calibrate`` (the uncontrolled ones), on the depth the wheel measures
 (what the paper could see). The fit uses common random numbers — the same fields and noise at every
 trial point — so the median metrics are smooth in the parameters, and works on ``log(metric / target)``
-and log parameters so that every target and parameter weighs alike. The controlled figures stay
-predictions.
+and log parameters so that every target and parameter weighs alike. Each free parameter's bounds
+also act as a weak prior (centre at their geometric middle, standard deviation a quarter of their log
+width): a figure the free parameters cannot move (field A's part beyond 1.1 Hz is mostly what the
+wheel meets on the surface, not the roughness) then leaves the parameters where the prior puts them
+instead of letting them drift along the valley of equal fit. The controlled figures stay predictions.
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ class SurfaceFit:
     def record(self) -> dict:
         """The ``[calibration]`` table written into the preset."""
         return {
-            "method": "subsoil calibrate: least squares on log(median/target), common random numbers",
+            "method": "subsoil calibrate: least squares on log(median/target), weak prior from the bounds, common random numbers",
             "trial": self.trial,
             "basis": "depth measured by the pendulum wheel, no control",
             "parameters": {k.replace(".", "_"): float(f"{v:.6g}") for k, v in self.values.items()},
@@ -89,10 +92,12 @@ def calibrate_surface(machine: Machine, field: FieldParams, trial: TrialSpec, *,
             shown = ", ".join(f"{k} {v:.4g}" for k, v in values.items())
             got = ", ".join(f"{m[:-2]} {1e3 * v:.1f} mm" for m, v in med.items())
             progress(f"  evaluation {len(history)}: {shown} -> {got}")
-        return np.array([math.log(max(med[m], 1e-6) / targets[m]) for m in targets])
+        misfit = [math.log(max(med[m], 1e-6) / targets[m]) for m in targets]
+        return np.concatenate([misfit, (theta - centre) / spread])
 
     lo = np.log([p.low for p in free])
     hi = np.log([p.high for p in free])
+    centre, spread = (lo + hi) / 2, (hi - lo) / 4
     start = np.clip(np.log([getattr(getattr(field, p.section), p.key) for p in free]), lo, hi)
     least_squares(residuals, start, bounds=(lo, hi), diff_step=0.02, x_scale="jac", xtol=1e-6, ftol=1e-6, gtol=1e-8, max_nfev=max_evaluations)
 

@@ -40,16 +40,17 @@ def main() -> None:
                 length_m=rt.sim.speed * (args.duration + 1.0), seed=args.seed)
     backend = SimBackend(twin, 1.0 / args.rate)
     controller = _build_controller(_controller_json(args.controller, None), machine, args.rate)
-    with tempfile.TemporaryDirectory() as tmp:
+    # real-time scheduling before the log's commit thread exists, so it inherits it (a normal-priority
+    # thread holding the GIL would otherwise stall the loop: priority inversion)
+    with tempfile.TemporaryDirectory() as tmp, realtime_scheduling(args.priority) as scheduling:
         with RunLogWriter(os.path.join(tmp, "bench.sqlite"), meta={"benchmark": "realtime_jitter"}) as log:
             loop = ControlLoop(backend, controller, backend.conversion(),
                                SafetySupervisor(rt.safety, hold_command_v=machine.hitch.v_nominal),
                                rate_hz=args.rate, setpoint_m=rt.loop.setpoint_depth, log=log,
                                busy_wait_s=rt.loop.busy_wait)
-            with realtime_scheduling(args.priority) as scheduling:
-                t0 = time.monotonic()
-                stats = loop.run(duration_s=args.duration)
-                wall = time.monotonic() - t0
+            t0 = time.monotonic()
+            stats = loop.run(duration_s=args.duration)
+            wall = time.monotonic() - t0
     s = stats.summary()
     out = {k: s[k] for k in ("cycles", "overruns", "skipped_slots", "jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms",
                              "compute_p99_ms")}

@@ -146,6 +146,15 @@ def _run(args, stack: contextlib.ExitStack) -> int:
     rt = load_realtime(args.realtime)
     machine = load_machine(args.preset)
     meta_extra: dict = {"backend": args.backend, "realtime_preset": args.realtime}
+    realtime = not (args.backend == "replay" or (args.backend == "sim" and args.fast))
+    granted: list = []
+
+    def enter_realtime() -> None:
+        # before any thread of the run exists (log commit, ISOBUS sender and notifier): threads inherit
+        # the policy, and a normal-priority thread holding the GIL would stall the real-time loop
+        if not granted:
+            granted.append(stack.enter_context(realtime_scheduling(rt.loop.realtime_priority) if realtime
+                                               else contextlib.nullcontext("virtual clock")))
     virtual_clock = None
 
     if args.backend == "replay":
@@ -201,6 +210,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
             from ..hardware.tractor_ecu import HitchWorldSensors, TractorEcuSimulator  # noqa: PLC0415
 
             conversion = DepthConversion.from_machine(machine)
+            enter_realtime()
             ecu = TractorEcuSimulator(machine.hitch_model(), rt.isobus, open_bus("virtual", channel)).start()
             stack.callback(ecu.stop)
             sensors = HitchWorldSensors(ecu, conversion, setpoint, lvdt_noise_v=rt.sim.lvdt_noise)
@@ -213,6 +223,8 @@ def _run(args, stack: contextlib.ExitStack) -> int:
     supervisor = SafetySupervisor(rt.safety, hold_command_v=machine.hitch.v_nominal)
     meta_extra.update(rate_hz=rate, setpoint_depth_m=setpoint, conversion=conversion.spec)
 
+    enter_realtime()
+    scheduling = granted[0]
     log_path = None if args.log == "none" else (args.log or _default_log())
     log = None
     if log_path:
@@ -250,8 +262,6 @@ def _run(args, stack: contextlib.ExitStack) -> int:
             interrupted.set()
             loop.stop()
         old_handler = signal.signal(signal.SIGINT, _on_sigint)
-    sched = contextlib.nullcontext("virtual clock") if virtual_clock else realtime_scheduling(rt.loop.realtime_priority)
-    scheduling = stack.enter_context(sched)
     try:
         if log is not None:
             log.event(0.0, "start", {"backend": args.backend, "rate_hz": rate, "scheduling": scheduling})

@@ -14,6 +14,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ..lti import dc_gain, factored, poles_list
 from ..lti import from_json as model_from_json
 from ..machine import load_machine
@@ -130,6 +132,8 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
         progress(f"      {name}: {len(controllers)} controllers x {runs} fields in {time.monotonic() - t0:.0f} s")
         summ = {k: r.summary() for k, r in results.items()}
         summary["trials"][name] = summ
+        bound = _bound_std(ident.model, results["none"], settings)
+        summary["trials"][name]["bound_std_m"] = bound
         md += [f"### {name}: {trial.field} at {trial.speed_m_s:g} m/s over {trial.length_m:g} m", "",
                "| controller | range measured | range true | below 1.1 Hz measured | beyond 1.1 Hz measured | std true |",
                "|---|---|---|---|---|---|"]
@@ -138,6 +142,10 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
             md.append(f"| {k} | {_cell(s['range_m']['measured'])} | {_cell(s['range_m']['true'])} | "
                       f"{_cell(s['range_low_m']['measured'])} | {_cell(s['range_high_m']['measured'])} | "
                       f"{_cell(s['std_m']['true'])} |")
+        md += ["", f"The bound (system.md section 4): no causal controller on the identified hitch, with a perfect "
+                   f"depth measurement at {settings.control_rate:g} Hz, gets the true depth's standard deviation below "
+                   f"**{1e3 * bound:.2g} mm** against this field's uncontrolled depth variation (median of the fields; "
+                   f"compare the last column). The sensor, not the hitch, is what keeps the controllers above it.", ""]
         md += ["", "| paper's figure | paper (mm) | twin measured median (mm) | twin true (mm) | |", "|---|---|---|---|---|"]
         for fig in trial.figures:
             s = summ[fig.controller][fig.metric]
@@ -154,6 +162,7 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
                         title=f"{name}, controller {k}, field 1 of {runs}")
         md += ["", f"![ranges]({name}_ranges.png)", "", f"![no control]({name}_none_pass.png)",
                f"![PIDF]({name}_pidf_pass.png)", ""]
+    md += _sensitivity(machine, controllers, runs, seed, settings, summary, progress)
     elapsed = time.monotonic() - started
     md += [f"_Run time {elapsed:.0f} s._", ""]
     report = out / "report.md"
@@ -161,6 +170,48 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n")
     summary["elapsed_s"] = elapsed
     return DemoResult(report=report, summary=summary)
+
+
+def _bound_std(plant, uncontrolled, settings) -> float:
+    """Median over the fields of the minimum-variance bound's standard deviation (m), each field's
+    disturbance being its uncontrolled true depth deviation (Welch PSD)."""
+    from scipy.signal import welch
+
+    from ..design.bound import variance_bound
+
+    fs = uncontrolled.passes.fs
+    start = int(settings.settle_time * fs)
+    stds = []
+    for d in uncontrolled.passes.depth_true_m:
+        f, psd = welch(d[start:] - d[start:].mean(), fs=fs, nperseg=min(1024, d.size - start))
+        keep = f > 0
+        stds.append(variance_bound(plant, (f[keep], np.maximum(psd[keep], 1e-16)), fs)["std_m"])
+    return float(np.median(stds))
+
+
+def _sensitivity(machine, controllers, runs, seed, settings, summary, progress) -> list[str]:
+    """Field A again with a clean surface (no clods, no stubble): how much of the controlled depth
+    variation comes from what the wheel meets rather than from the soil profile."""
+    from ..plant.field import load_field
+
+    trial = load_paper_trials()["field-a"]
+    progress("      sensitivity: field A without clods and stubble")
+    clean = load_field(trial.field).without("clods", "stubble")
+    results = run_trials(machine, clean, controllers, speed_m_s=trial.speed_m_s, length_m=trial.length_m,
+                         runs=runs, seed=seed, settings=settings)
+    full = summary["trials"]["field-a"]
+    summ = {k: r.summary() for k, r in results.items()}
+    summary["sensitivity_field_a_clean"] = summ
+    md = ["## 5. Why the twin and the paper differ: field A with a clean surface", "",
+          "The same fields without clods and stubble (the soil profile, ruts and wheel sinkage stay). The "
+          "wheel reads clods and uncrushed stalks as steps in the surface; a fast controller answers them by "
+          "lifting the tine, so they enter the true depth too. Ranges in mm, median over the fields.", "",
+          "| controller | measured, as calibrated | measured, clean surface | true, as calibrated | true, clean surface |",
+          "|---|---|---|---|---|"]
+    for k in CONTROLLERS:
+        md.append(f"| {k} | {_mm(full[k]['range_m']['measured']['median'])} | {_mm(summ[k]['range_m']['measured']['median'])} | "
+                  f"{_mm(full[k]['range_m']['true']['median'])} | {_mm(summ[k]['range_m']['true']['median'])} |")
+    return md + [""]
 
 
 def _jsonable(obj):

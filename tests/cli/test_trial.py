@@ -30,3 +30,19 @@ def test_trial_json_contract(capsys, tmp_path):
             assert s["p10"] <= s["median"] <= s["p90"]
     assert obj["seed"] == 3 and obj["runs"] == 2
     assert png.stat().st_size > 20_000
+
+
+def test_identified_model_feeds_a_trial(capsys, tmp_path):
+    model = tmp_path / "hitch.json"
+    assert main(["identify", "--simulate", "--periods", "4", "--seed", "1", "--out", str(model)]) == 0
+    capsys.readouterr()
+    assert main(["trial", "--field", "field-b", "--speed", "1.5", "--length", "15", "--runs", "1", "--seed", "2",
+                 "--controller", "pidf", "--plant", str(model), "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["controller"] == "pidf (on hitch.json)"
+    assert obj["range_m"]["true"]["median"] < 0.2
+
+
+def test_missing_plant_file(capsys, tmp_path):
+    assert main(["trial", "--controller", "p", "--plant", str(tmp_path / "nope.json")]) == 2
+    assert "no such model file" in capsys.readouterr().err

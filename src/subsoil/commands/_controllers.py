@@ -16,24 +16,36 @@ def add_controller(parser, default: str = "none") -> None:
                              "specs, or a controller JSON from 'subsoil design' (default %(default)s)")
 
 
-def design_for_machine(kind: str, machine, settings) -> dict:
-    """Controller JSON of ``kind`` designed on the machine's reduced model with the default specs."""
+def add_plant(parser) -> None:
+    parser.add_argument("--plant", metavar="MODEL.json",
+                        help="design model for --controller p|lead|pid|pidf, e.g. from 'subsoil identify --out' "
+                             "(default: the machine preset's reduced model)")
+
+
+def design_for_machine(kind: str, machine, settings, plant=None) -> dict:
+    """Controller JSON of ``kind`` designed with the default specs on ``plant`` (a TransferFunction;
+    default the machine's reduced model)."""
     from ..design import design_controller
     from ..plant.analysis import analyse_machine
 
     hp = machine.hitch
-    return design_controller(analyse_machine(machine).reduced, kind, fs=settings.control_rate,
+    plant = analyse_machine(machine).reduced if plant is None else plant
+    return design_controller(plant, kind, fs=settings.control_rate,
                              limits={"v_min": hp.v_min, "v_max": hp.v_max}, v_nominal=hp.v_nominal)
 
 
-def controller_from_arg(value: str, machine, settings):
-    """(run-time controller or None, label) for a ``--controller`` value."""
+def controller_from_arg(value: str, machine, settings, plant_path: str | None = None):
+    """(run-time controller or None, label) for a ``--controller`` value; a design type is designed on
+    the model JSON at ``plant_path`` when given."""
     from ..controllers.factory import from_json
+    from ..lti import load_model
 
     if value == "none":
         return None, "none"
     if value in DESIGN_TYPES:
-        return from_json(design_for_machine(value, machine, settings)), value
+        plant = load_model(plant_path)[0] if plant_path else None
+        label = f"{value} (on {Path(plant_path).name})" if plant_path else value
+        return from_json(design_for_machine(value, machine, settings, plant)), label
     path = Path(value)
     if not path.is_file():
         raise DataError(f"--controller: {value!r} is neither none, {', '.join(DESIGN_TYPES)} nor a controller JSON file")

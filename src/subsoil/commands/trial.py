@@ -7,7 +7,7 @@ import math
 from ..errors import DataError
 from ..sim.metrics import METRIC_NAMES
 from ._common import add_json, add_preset, emit, progress
-from ._controllers import add_controller, controller_from_arg
+from ._controllers import add_controller, add_plant, controller_from_arg
 
 
 def register(sub) -> None:
@@ -16,6 +16,7 @@ def register(sub) -> None:
     p.add_argument("--speed", type=float, default=0.5, metavar="M_PER_S", help="forward speed, m/s (default 0.5)")
     p.add_argument("--length", type=float, default=70.0, metavar="M", help="pass length, m (default 70)")
     add_controller(p)
+    add_plant(p)
     p.add_argument("--sensor", choices=("wheel", "ultrasonic"), default="wheel", help="depth sensor the controller uses")
     p.add_argument("--runs", type=int, default=None, metavar="N", help="random fields (default 20)")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="repeat a run (default: fresh, printed)")
@@ -58,7 +59,7 @@ def run(args) -> int:
     check_trial_args(args.speed, args.length, args.runs, settings.settle_time)
     machine = load_machine(args.preset)
     field = load_field(args.field)
-    controller, label = controller_from_arg(args.controller, machine, settings)
+    controller, label = controller_from_arg(args.controller, machine, settings, args.plant)
     result = run_trial(machine, field, controller, speed_m_s=args.speed, length_m=args.length, runs=args.runs,
                        seed=args.seed, sensor=args.sensor, settings=settings,
                        progress=lambda f: progress(args, f"  simulating {100 * f:5.1f} %"))

@@ -276,8 +276,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
             signal.signal(signal.SIGINT, old_handler)
         backend.close()
         if log is not None:
-            log.event(stats.cycles * stats.period_s if "stats" in locals() else 0.0, "stop",
-                      {"interrupted": interrupted.is_set()})
+            log.event(last["t_s"], "stop", {"interrupted": interrupted.is_set()})
             log.close()
     summary = stats.summary()
     summary.update(log=log_path, backend=args.backend, rate_hz=rate, interrupted=interrupted.is_set(),
@@ -286,8 +285,10 @@ def _run(args, stack: contextlib.ExitStack) -> int:
         logged = backend.logged_commands()[:len(backend.commands)]
         mine = np.array([np.nan if c is None else c for c in backend.commands], float)
         same = (mine == logged) | (np.isnan(mine) & np.isnan(logged))
+        diff = np.abs(mine - logged)
+        diff = diff[np.isfinite(diff)]  # commands both sides sent (None/NaN mismatches count as not identical)
         summary["replay"] = {"commands": int(mine.size), "identical": int(same.sum()),
-                             "max_abs_difference_v": float(np.nanmax(np.abs(mine - logged))) if mine.size else 0.0}
+                             "max_abs_difference_v": float(diff.max()) if diff.size else 0.0}
     lines = [f"subsoil run ({args.backend}) at {rate:g} Hz: {summary['cycles']} cycles, {summary['overruns']} overruns, "
              f"jitter p99 {summary['jitter_p99_ms']:.3f} ms" if summary["jitter_p99_ms"] is not None else
              f"subsoil run ({args.backend}): no cycles"]

@@ -65,6 +65,7 @@ def test_frames_decode_with_cantools_to_the_intended_values():
     assert frame.arbitration_id == (S.priority << 26) | (65090 << 8) | S.source_address
     assert cantools.j1939.pgn_from_frame_id(frame.arbitration_id) == 65090
     msg = db.get_message_by_frame_id(frame.arbitration_id)
+    assert msg.cycle_time == round(S.command_period * 1000)  # ms, as the preset sends it
     d = msg.decode(frame.data, decode_choices=False)
     assert d["RearHitchPositionCommand"] == pytest.approx(60.0)
     assert frame.data[1] == 150  # byte 2: 60 % / 0.4 %/bit

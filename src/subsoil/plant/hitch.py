@@ -113,14 +113,32 @@ class Hitch:
         err = v - state[:, 0]
         return state[:, 0] + np.sign(err) * np.maximum(np.abs(err) - p.dead_band, 0.0)
 
-    def limit(self, state: np.ndarray) -> np.ndarray:
-        """Apply the flow limit and the end stops to ``state`` (batch, 2) in place; return it."""
+    def limits(self, origin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Per-column bounds ``(lower, upper)`` of the states ``(x - origin, xdot)`` (V, V/s): the end
+        stops and the flow limit, for :meth:`clip_states`."""
         p = self.params
         vmax = p.max_tool_speed / p.height_per_volt
-        np.clip(state[:, 1], -vmax, vmax, out=state[:, 1])
-        np.clip(state[:, 0], p.v_min, p.v_max, out=state[:, 0])
-        at_stop = ((state[:, 0] <= p.v_min) & (state[:, 1] < 0)) | ((state[:, 0] >= p.v_max) & (state[:, 1] > 0))
-        state[at_stop, 1] = 0.0
+        return np.array([p.v_min - origin, -vmax]), np.array([p.v_max - origin, vmax])
+
+    def limit(self, state: np.ndarray, origin: float = 0.0) -> np.ndarray:
+        """Apply the flow limit and the end stops to ``state`` (batch, >= 2) in place; return it.
+
+        Columns 0 and 1 are ``x - origin`` and ``xdot`` (default: ``x`` itself).
+        """
+        lower, upper = self.limits(origin)
+        return self.clip_states(state, lower, upper)
+
+    @staticmethod
+    def clip_states(state: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """:meth:`limit` with the bounds of :meth:`limits` given: one clip of both columns, and the
+        end-stop rule (a hitch on a stop does not keep moving into it) only when a stop is reached."""
+        hitch = state[:, :2]
+        np.maximum(hitch, lower, out=hitch)
+        np.minimum(hitch, upper, out=hitch)
+        x = state[:, 0]
+        if x.min() <= lower[0] or x.max() >= upper[0]:
+            at_stop = ((x <= lower[0]) & (state[:, 1] < 0)) | ((x >= upper[0]) & (state[:, 1] > 0))
+            state[at_stop, 1] = 0.0
         return state
 
     def step(self, state: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

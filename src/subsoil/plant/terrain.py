@@ -352,6 +352,21 @@ class FieldSurface:
             x_query = np.asarray(x_query, dtype=float)
             if x_query.shape != self._row_offsets.shape:
                 raise ModelError(f"x_query must be (batch,) = ({self.batch},), got {x_query.shape}")
+        return self._lerp_rows(arr, x_query, self._row_offsets)
+
+    def sample_steps(self, layer: str | np.ndarray, x_query: np.ndarray) -> np.ndarray:
+        """The same (m,) points in every field, returned as (m, batch): one row per simulator step.
+
+        Bit for bit what :meth:`sample_rows` gives at each point (same arithmetic, broadcast over the
+        steps), so a block of steps sampled at once equals the steps sampled one by one.
+        """
+        arr = layer if isinstance(layer, np.ndarray) and layer.shape == self.soil.shape else self._layer(layer)
+        xq = np.asarray(x_query, dtype=float).reshape(-1, 1)
+        return self._lerp_rows(arr, xq, self._row_offsets)
+
+    def _lerp_rows(self, arr: np.ndarray, x_query: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        # Linear interpolation at grid position pos = (x - x0) / dx of each row: cell i = floor(pos)
+        # (pos >= 0), flat index b n + i, value a + (b - a) frac. x_query broadcasts against offsets.
         pos = (x_query - self.x[0]) * self._inv_dx
         lo, hi = pos.min(), pos.max()
         if not (lo >= -1e-9 and hi <= self._last + 1e-9):  # NaN fails too
@@ -359,7 +374,7 @@ class FieldSurface:
         i = pos.astype(np.intp)  # pos >= -1e-9 truncates to 0
         np.minimum(i, self._last - 1, out=i)  # (np.clip's wrapper costs more than the work here)
         frac = pos - i
-        k = i + self._row_offsets
+        k = i + offsets
         flat = arr.reshape(-1)
         a = flat[k]
         return a + (flat[k + 1] - a) * frac

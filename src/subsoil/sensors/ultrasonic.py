@@ -62,6 +62,11 @@ class BeamTrack:
     target: np.ndarray
 
 
+def _check_dt(dt: float) -> None:
+    if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
+        raise ModelError(f"dt must be a finite time step > 0 s, got {dt!r}")
+
+
 class UltrasonicSensor:
     """The UC2000 on one field, batched; same call shape as :class:`~subsoil.sensors.wheel.WheelSensor`.
 
@@ -102,8 +107,25 @@ class UltrasonicSensor:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Advance by ``dt`` (s). ``x_m`` (batch,) beam centre along the line (m); ``frame_y_m`` (batch,)
         absolute pivot height (m). Returns ``(state, distance_m)``."""
-        if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
-            raise ModelError(f"dt must be a finite time step > 0 s, got {dt!r}")
+        _check_dt(dt)
+        target = prepared.surface.sample_rows(prepared.target, x_m)
+        return self.listen(state, target[None], np.broadcast_to(frame_y_m, target.shape)[None], dt, rng)
+
+    def listen(
+        self,
+        state: np.ndarray,
+        target_m: np.ndarray,
+        frame_y_m: np.ndarray,
+        dt: float,
+        rng: np.random.Generator | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance by ``m`` steps of ``dt`` (s) over given echo targets: what :meth:`step` does ``m`` times.
+
+        ``target_m`` (m, batch) is the echo target height at each step (the track of :meth:`prepare`
+        sampled at the beam's positions), ``frame_y_m`` (m, batch) the pivot heights. Returns
+        ``(state, distance_m)`` after the last step; a refresh draws one standard normal per field.
+        """
+        _check_dt(dt)
         p = self.params
         delay = self.delay_steps(dt)
         if state.shape[1] == 3:  # first step: open the delay line, full of the initial reading
@@ -112,24 +134,35 @@ class UltrasonicSensor:
         elif state.shape[1] != 3 + delay + 1:
             raise ModelError(f"ultrasonic: dt changed during the run (delay line of {state.shape[1] - 3} samples, "
                              f"need {delay + 1} at dt = {dt:g} s)")
-        target = prepared.surface.sample_rows(prepared.target, x_m)
-        raw = frame_y_m + p.height_above_pivot - target
+        raw = frame_y_m + p.height_above_pivot - target_m
         # ring buffer of delay + 1 raw readings: write the newest over the oldest, which is exactly
         # `delay` steps older than the sample after it, i.e. the delayed reading
         new = state.copy()
         slot = int(state[0, _INIT])
-        nxt = (slot + 1) % (delay + 1)
-        new[:, 3 + slot] = raw
-        delayed = new[:, 3 + nxt]
-        new[:, _INIT] = nxt
-        clock = state[0, _CLOCK] + dt  # one clock for the batch: all fields are sampled together
+        clock = state[0, _CLOCK]  # one clock for the batch: all fields are sampled together
         period = 1.0 / p.update_rate
-        if clock >= period - 1e-12 * period:
-            reading = delayed + p.noise * rng.standard_normal(delayed.shape) if p.noise > 0 else delayed
-            new[:, _HELD] = np.minimum(np.maximum(reading, p.range_min), p.range_max)
-            clock -= period
+        for j in range(raw.shape[0]):
+            new[:, 3 + slot] = raw[j]
+            slot = (slot + 1) % (delay + 1)
+            clock = clock + dt
+            if clock >= period - 1e-12 * period:
+                delayed = new[:, 3 + slot]
+                reading = delayed + p.noise * rng.standard_normal(delayed.shape) if p.noise > 0 else delayed
+                new[:, _HELD] = np.minimum(np.maximum(reading, p.range_min), p.range_max)
+                clock -= period
+        new[:, _INIT] = slot
         new[:, _CLOCK] = clock
         return new, new[:, _HELD].copy()
+
+    def steps_to_refresh(self, state: np.ndarray, dt: float) -> int:
+        """Steps of ``dt`` from ``state`` up to and including the next refresh of the output."""
+        period = 1.0 / self.params.update_rate
+        clock = state[0, _CLOCK]
+        for n in range(1, int(math.ceil(period / dt)) + 2):
+            clock = clock + dt
+            if clock >= period - 1e-12 * period:
+                return n
+        return n
 
     def frame_height(self, distance_m: np.ndarray) -> np.ndarray:
         """Pivot height above the echo target (m) from a distance reading."""

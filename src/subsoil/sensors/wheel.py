@@ -230,6 +230,19 @@ class WheelTrack:
     ground: np.ndarray
 
 
+def _last_of_draws(rng, batch: int, steps: int) -> np.ndarray:
+    """The last of ``steps`` consecutive (batch,) standard normal draws from ``rng``.
+
+    A per-field generator (:class:`subsoil.sim.rng.BatchRNG`, which has ``batch``) gives them in one
+    (batch, steps) call, column j being draw j; any other generator is called once per step.
+    """
+    if steps > 1 and getattr(rng, "batch", None) == batch:
+        return rng.standard_normal((batch, steps))[:, -1]
+    for _ in range(steps):
+        z = rng.standard_normal((batch,))
+    return z
+
+
 def _check_dt(dt: float) -> float:
     if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
         raise ModelError(f"dt must be a finite time step > 0 s, got {dt!r}")
@@ -289,12 +302,76 @@ class WheelSensor:
         """Advance by ``dt`` (s). ``x_m`` (batch,) wheel position along the line (m); ``frame_y_m`` (batch,)
         absolute pivot height (m, up, surface datum). Returns ``(state, lvdt_volts)``."""
         dt = _check_dt(dt)
-        p = self.params
         ground = prepared.surface.sample_rows(prepared.ground, x_m)
         y_f = frame_y_m if isinstance(frame_y_m, np.ndarray) else np.asarray(frame_y_m, dtype=float)
+        return self.roll(state, ground[None], np.broadcast_to(y_f, ground.shape)[None], dt, rng)
+
+    def roll(
+        self,
+        state: np.ndarray,
+        ground_m: np.ndarray,
+        frame_y_m: np.ndarray,
+        dt: float,
+        rng: np.random.Generator | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance by ``m`` steps of ``dt`` (s) over given ground: what :meth:`step` does ``m`` times.
+
+        ``ground_m`` (m, batch) is the height of the ground under the wheel at each step (the track of
+        :meth:`prepare` sampled at the wheel's positions), ``frame_y_m`` (m, batch) the pivot heights.
+        Returns ``(state, lvdt_volts)`` after the last step; the LVDT noise of every step is drawn (one
+        standard normal per field and step, in step order) but only the last reading is formed.
+        """
+        dt = _check_dt(dt)
+        ground = np.asarray(ground_m, dtype=float)
+        frame_y = np.broadcast_to(np.asarray(frame_y_m, dtype=float), ground.shape)
+        m = ground.shape[0]
         y, v, y_f_prev = state[:, _Y], state[:, _V], state[:, _YF]
         was_on = state[:, _CONTACT] > 0.5
-        if np.isnan(y).any():  # first step: hang the wheel frame_height below the pivot, at rest
+        inv_dt = 1.0 / dt
+        done = 0
+        if m > 1 and was_on.all() and not np.isnan(y).any():
+            # Rolling on: while every wheel stays on the ground its path is the ground itself, so the
+            # steps are computed at once and checked; the loop below takes over from the first step
+            # where a wheel would lift off or hang on its stop (same arithmetic, same numbers).
+            done, v_ground = self._on_ground_steps(y, v, y_f_prev, ground, frame_y, dt, inv_dt)
+            if done:
+                y, v, y_f_prev = ground[done - 1], v_ground[done - 1], frame_y[done - 1]
+        for j in range(done, m):
+            y, v, y_f_prev, was_on = self._free_step(state, j == 0, y, v, y_f_prev, was_on,
+                                                     ground[j], frame_y[j], dt, inv_dt)
+        new = np.empty_like(state)
+        new[:, _Y] = y
+        new[:, _V] = v
+        new[:, _YF] = y_f_prev
+        new[:, _CONTACT] = was_on if done < m else True
+        new[:, _H0] = state[:, _H0]
+        noise = None
+        if rng is not None and self.params.lvdt_noise > 0:
+            noise = _last_of_draws(rng, state.shape[0], m)
+        return new, self._lvdt_volts(y_f_prev - y, noise)
+
+    def _on_ground_steps(self, y, v, y_f_prev, ground, frame_y, dt, inv_dt):
+        """Steps (from the first) over which every wheel stays on the ground, and its speeds (m, batch).
+
+        On the ground the wheel's height is the ground's and its speed the ground's over the step, so
+        each step's free motion (the arm's pull) is known in advance and checked against the ground.
+        """
+        y_prev = np.concatenate([y[None], ground[:-1]])
+        v_ground = (ground - y_prev) * inv_dt
+        if self.restitution > 0:
+            v_ground += 0.0  # the per-step rule adds a zero bounce when rolling on
+        v_prev = np.concatenate([v[None], v_ground[:-1]])
+        yf_prev = np.concatenate([y_f_prev[None], frame_y[:-1]])
+        accel = self._a0 + self._k_m * (frame_y - y_prev) - self._c_m * (v_prev - (frame_y - yf_prev) * inv_dt)
+        v_free = v_prev + accel * dt
+        stays = (y_prev + v_free * dt <= ground) & ~(frame_y - ground > self.params.stroke_max)
+        ok = stays.all(axis=1)
+        return (ground.shape[0] if ok.all() else int(np.argmin(ok))), v_ground
+
+    def _free_step(self, state, first, y, v, y_f_prev, was_on, ground, y_f, dt, inv_dt):
+        """One step of the arm with unilateral contact; returns the new (y, v, y_f, on_ground)."""
+        p = self.params
+        if first and np.isnan(y).any():  # first step: hang the wheel frame_height below the pivot, at rest
             fresh = np.isnan(y)
             y = np.where(fresh, y_f - state[:, _H0], y)
             y_f_prev = np.where(fresh, y_f, y_f_prev)
@@ -303,7 +380,6 @@ class WheelSensor:
             ground_prev = np.where(fresh, ground, y)
         else:
             ground_prev = y  # on the ground last step => its height was y (used only where was_on)
-        inv_dt = 1.0 / dt
         # arm force (gravity + equivalent spring, preloaded to W at h_nom) and relative damping:
         # m a = -(W + k (h_nom - h)) - c (v - v_f),  h = y_f - y
         accel = self._a0 + self._k_m * (y_f - y) - self._c_m * (v - (y_f - y_f_prev) * inv_dt)
@@ -327,13 +403,7 @@ class WheelSensor:
             y_new = np.where(hanging, y_f - p.stroke_max, y_new)
             v_new = np.where(hanging, np.maximum(v_new, v_f), v_new)
             on_ground = y_new <= ground + 1e-12
-        new = np.empty_like(state)
-        new[:, _Y] = y_new
-        new[:, _V] = v_new
-        new[:, _YF] = y_f
-        new[:, _CONTACT] = on_ground
-        new[:, _H0] = state[:, _H0]
-        return new, self.lvdt_reading(y_f - y_new, rng)
+        return y_new, v_new, y_f, on_ground
 
     @staticmethod
     def frame_height(state: np.ndarray) -> np.ndarray:
@@ -348,13 +418,20 @@ class WheelSensor:
     # --- LVDT -----------------------------------------------------------------------------------
     def lvdt_reading(self, frame_height_m: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
         """LVDT volts: the true characteristic (stroke-limited) + noise, quantised by the ADC."""
+        noise = None
+        if rng is not None and self.params.lvdt_noise > 0:
+            noise = rng.standard_normal(np.shape(frame_height_m))
+        return self._lvdt_volts(frame_height_m, noise)
+
+    def _lvdt_volts(self, frame_height_m: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        """:meth:`lvdt_reading` with the standard normal draws given (None: no noise)."""
         p = self.params
         h = np.minimum(np.maximum(frame_height_m, p.stroke_min), p.stroke_max)
         volts = np.zeros_like(h)
         for c in self._lvdt:  # Horner: the true characteristic p.lvdt_volts(h)
             volts = volts * h + c
-        if rng is not None and p.lvdt_noise > 0:
-            volts = volts + p.lvdt_noise * rng.standard_normal(np.shape(volts))
+        if noise is not None:
+            volts = volts + p.lvdt_noise * noise
         lsb = self._lsb
         codes = np.rint((np.minimum(np.maximum(volts, p.adc_min), p.adc_max) - p.adc_min) / lsb)
         return p.adc_min + codes * lsb

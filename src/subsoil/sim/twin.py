@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
+from ..errors import ModelError
 from ..machine import Machine
 from ..plant.field import FieldParams
 from ..plant.soil import draught_n, realise_soil, vertical_force_n
@@ -151,6 +152,8 @@ class Twin:
         self._frame_rows = {
             name: np.array([kh, 0.0, 1.0, -(lt - self._ahead[name]), 0.0, 0.0]) for name in ("wheel", "ultrasonic")
         }
+        # the hitch's limits on the states (x - v_nominal, xdot) the linear model uses
+        self._bounds = self._hitch.limits(machine.hitch.v_nominal)
         self.reset()
 
     # ------------------------------------------------------------------------------------------
@@ -158,7 +161,7 @@ class Twin:
         """Back to the start of the pass, tine at the set depth, everything at rest."""
         hp = self.machine.hitch
         self.k = 0
-        self._chunk = -1
+        self._win0, self._win_len = 0, 0
         ex = self._exogenous(0)
         self._force = np.zeros(self.batch)
         u = self._inputs(ex, np.full(self.batch, hp.v_nominal))
@@ -171,7 +174,7 @@ class Twin:
                  for n, g in (("wheel", self._wheel_ground.ground), ("ultrasonic", self._us_ground.target))}
         self._wheel_state = self.wheel.initial_state(self.batch, above["wheel"])
         self._us_state = self.ultrasonic.initial_state(self.batch, above["ultrasonic"])
-        self._sense(self.dt)
+        self._sense(0, self.state[None])
 
     @property
     def t(self) -> float:
@@ -185,21 +188,49 @@ class Twin:
         """What the field imposes at plant step ``k``, whatever the machine does: (7, batch) rows
         w1, dw1, w2, dw2, soil under the tine, bulk density, moisture.
 
-        The speed is constant, so every position is known in advance; they are sampled a chunk of
-        steps at a time (one vectorised call per layer instead of one per step).
+        The speed is constant, so every position is known in advance; they are sampled a window of
+        steps at a time (one vectorised call per layer instead of one per step, see :meth:`_fill`).
         """
-        chunk, j = divmod(k, _CHUNK)
-        if chunk != self._chunk:
-            x = self.speed * self.dt * (chunk * _CHUNK + np.arange(_CHUNK))
-            x = np.minimum(x, self.surface.x[-1] - self._ahead["front"])  # past the end: hold the last point
-            xf, xr = x + self._ahead["front"], x + self._ahead["rear"]
-            sample = self.surface.sample_common
-            (h1, g1), (h2, g2) = self._tyres["front"], self._tyres["rear"]
-            self._ex = np.stack([sample(h1, xf), self.speed * sample(g1, xf), sample(h2, xr),
-                                 self.speed * sample(g2, xr), sample("soil", x), sample(self._rho, x),
-                                 sample(self._moisture, x)])
-            self._chunk = chunk
-        return self._ex[:, :, j]
+        if not 0 <= k - self._win0 < self._win_len:
+            self._fill(k, _CHUNK)
+        return self._ex[:, :, k - self._win0]
+
+    def _fill(self, k0: int, length: int) -> None:
+        """Sample everything the field imposes at plant steps ``k0 .. k0 + length - 1``.
+
+        Besides :meth:`_exogenous`'s rows: the tyre part of the input term ``u Gamma`` of each step
+        (``_tyre_term``, (length, batch, nstates)), and the ground under the wheel and the echo target
+        under the beam at the positions the sensors have after each step (``_wheel_ground_m``,
+        ``_beam_target_m``, (length, batch)); ``_sensed_len`` is how many of those steps lie on the
+        surface (sensor positions off it raise ModelError only when the twin gets there).
+        """
+        ks = np.arange(k0, k0 + length)
+        x = self.speed * self.dt * ks
+        x = np.minimum(x, self.surface.x[-1] - self._ahead["front"])  # past the end: hold the last point
+        xf, xr = x + self._ahead["front"], x + self._ahead["rear"]
+        sample = self.surface.sample_common
+        (h1, g1), (h2, g2) = self._tyres["front"], self._tyres["rear"]
+        self._ex = np.stack([sample(h1, xf), self.speed * sample(g1, xf), sample(h2, xr),
+                             self.speed * sample(g2, xr), sample("soil", x), sample(self._rho, x),
+                             sample(self._moisture, x)])
+        # Gamma's rows of the four tyre inputs, weighted by them: the part of u Gamma fixed by the field
+        tyres = self._ex[:4].transpose(2, 1, 0)[..., None]  # (length, batch, 4, 1)
+        g = self._gam_t
+        self._tyre_term = tyres[:, :, 0] * g[0] + tyres[:, :, 1] * g[1] + tyres[:, :, 2] * g[2] + tyres[:, :, 3] * g[3]
+        # sensor positions as the per-step code has them: tine at speed * (k dt)
+        x_tine = self.speed * (ks * self.dt)
+        surf = self.surface
+        sensed = []
+        for name, layer in (("wheel", self._wheel_ground.ground), ("ultrasonic", self._us_ground.target)):
+            xs = x_tine + self._ahead[name]
+            pos = (xs - surf.x[0]) / surf.dx
+            on = (pos >= -1e-9) & (pos <= surf.x.size - 1 + 1e-9)
+            sensed.append(surf.sample_steps(layer, np.where(on, xs, surf.x[0])))
+            if not on.all():
+                length = min(length, int(np.argmin(on)))
+        self._wheel_ground_m, self._beam_target_m = sensed
+        self._sensed_len = length
+        self._win0, self._win_len = k0, ks.size
 
     def field_inputs(self, k: int) -> dict[str, np.ndarray]:
         """The field-imposed inputs at plant step ``k`` (for checks against other simulators)."""
@@ -209,9 +240,11 @@ class Twin:
         """Rows of (w1, dw1, w2, dw2, f_s, v - v_nominal), (batch, 6)."""
         return np.column_stack([ex[0], ex[1], ex[2], ex[3], self._force, drive - self.machine.hitch.v_nominal])
 
-    def _frame_height(self, sensor: str) -> np.ndarray:
-        """Absolute height of the frame (the wheel arm's pivot level) above the sensor (m, up)."""
-        return self._y0 + self.machine.wheel_sensor.frame_to_tine_tip + self.state @ self._frame_rows[sensor]
+    def _frame_height(self, sensor: str, states: np.ndarray | None = None) -> np.ndarray:
+        """Absolute height of the frame (the wheel arm's pivot level) above the sensor (m, up), now or
+        for given machine states (..., batch, nstates)."""
+        states = self.state if states is None else states
+        return (self._y0 + self.machine.wheel_sensor.frame_to_tine_tip) + states @ self._frame_rows[sensor]
 
     def _depth(self, ex: np.ndarray) -> np.ndarray:
         return ex[_SOIL] - (self._y0 + self.state @ self._y_row)
@@ -234,14 +267,31 @@ class Twin:
             return np.zeros(self.batch)
         return vertical_force_n(self._draught(ex, depth), self.field.soil)
 
-    def _sense(self, dt: float) -> None:
-        x = self.x_tine
-        self._wheel_state, self._lvdt = self.wheel.step(
-            self._wheel_state, np.full(self.batch, x + self._ahead["wheel"]), self._frame_height("wheel"),
-            self._wheel_ground, dt, self.rng)
-        self._us_state, self._us = self.ultrasonic.step(
-            self._us_state, np.full(self.batch, x + self._ahead["ultrasonic"]), self._frame_height("ultrasonic"),
-            self._us_ground, dt, self.rng)
+    def _sense(self, j0: int, states: np.ndarray) -> None:
+        """Step both sensors over the steps whose machine states (after the step) are ``states``
+        (m, batch, nstates); ``j0`` is the window row of the first.
+
+        The ultrasonic's refreshes draw noise from the same per-field streams as the LVDT, so the
+        steps are taken in runs that end at a refresh: the draws come in the order of one step at a time.
+        """
+        if j0 + states.shape[0] > self._sensed_len:
+            bad = self._win0 + self._sensed_len
+            x = self.speed * (bad * self.dt)
+            for name, track in (("wheel", self._wheel_ground), ("ultrasonic", self._us_ground)):
+                layer = track.ground if name == "wheel" else track.target
+                self.surface.sample_rows(layer, np.full(self.batch, x + self._ahead[name]))  # raises
+            raise ModelError(f"the sensors leave the field surface at x = {x:.3f} m")
+        frame_w = self._frame_height("wheel", states)
+        frame_u = self._frame_height("ultrasonic", states)
+        dt, m, done = self.dt, states.shape[0], 0
+        while done < m:
+            run = min(m - done, self.ultrasonic.steps_to_refresh(self._us_state, dt))
+            rows = slice(j0 + done, j0 + done + run)
+            self._wheel_state, self._lvdt = self.wheel.roll(
+                self._wheel_state, self._wheel_ground_m[rows], frame_w[done:done + run], dt, self.rng)
+            self._us_state, self._us = self.ultrasonic.listen(
+                self._us_state, self._beam_target_m[rows], frame_u[done:done + run], dt, self.rng)
+            done += run
 
     # ------------------------------------------------------------------------------------------
     def advance(self, command_v: np.ndarray | float, duration_s: float) -> Readings:
@@ -256,19 +306,37 @@ class Twin:
         v = np.broadcast_to(np.asarray(command_v, float), (self.batch,))
         hitch = self._hitch
         v0 = self.machine.hitch.v_nominal
-        absolute = np.empty((self.batch, 2))
-        for _ in range(steps):
-            absolute[:] = self.state[:, :2]
-            absolute[:, 0] += v0
-            u = self._inputs(self._exogenous(self.k), hitch.drive(absolute, v))
-            self.state = self.state @ self._phi_t + u @ self._gam_t
-            absolute[:] = self.state[:, :2]
-            absolute[:, 0] += v0
-            hitch.limit(absolute)
-            self.state[:, 0] = absolute[:, 0] - v0
-            self.state[:, 1] = absolute[:, 1]
-            self.k += 1
-            self._sense(self.dt)
+        if self.k + steps >= self._win0 + self._win_len:  # the window must hold steps k .. k + steps
+            self._fill(self.k, max(_CHUNK, steps + 1))
+        j0 = self.k - self._win0
+        tyre = self._tyre_term[j0:j0 + steps]
+        # u Gamma = tyre part (field) + soil force part (held) + valve part (held unless dead band)
+        g = self._gam_t
+        held = self._force[:, None] * g[4]
+        lower, upper = self._bounds
+        states = np.empty((steps + 1,) + self.state.shape)
+        states[0] = self.state
+        if self.machine.hitch.dead_band <= 0:
+            # the valve drives towards the saturated command itself: constant over the call
+            term = tyre + (held + (hitch.saturate(v) - v0)[:, None] * g[5])
+            for i in range(steps):
+                nxt = states[i + 1]
+                np.matmul(states[i], self._phi_t, out=nxt)
+                nxt += term[i]
+                hitch.clip_states(nxt, lower, upper)
+        else:
+            absolute = np.empty((self.batch, 2))
+            for i in range(steps):
+                nxt = states[i + 1]
+                absolute[:] = states[i, :, :2]
+                absolute[:, 0] += v0
+                drive = hitch.drive(absolute, v) - v0
+                np.matmul(states[i], self._phi_t, out=nxt)
+                nxt += tyre[i] + (held + drive[:, None] * g[5])
+                hitch.clip_states(nxt, lower, upper)
+        self.state = states[steps].copy()
+        self.k += steps
+        self._sense(j0 + 1, states[1:])
         ex = self._exogenous(self.k)
         self._force = self._soil_force(ex, self._depth(ex))
         return self.readings()

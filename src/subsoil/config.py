@@ -44,7 +44,9 @@ __all__ = [
 SOURCES = ("paper", "reconstructed", "assumed", "calibrated", "measured", "illustrative")
 
 T = TypeVar("T")
-_KINDS = ("machine", "field")
+#: Preset kinds whose folder under ``presets/`` is the plural; every other kind's folder is its name
+#: (``identification``, ``design``, ``realtime``, ``compaction``, ``simulation``, ``trials``).
+_PLURAL = {"machine": "machines", "field": "fields"}
 
 
 def param(
@@ -162,18 +164,23 @@ def build(cls: type[T], table: Any, *, where: str, section: str = "") -> T:
 
 
 def _preset_dir(kind: str) -> Any:
-    if kind not in _KINDS:
-        raise ValueError(f"kind must be one of {_KINDS}, got {kind!r}")
-    return resources.files("subsoil") / "presets" / f"{kind}s"
+    folder = resources.files("subsoil") / "presets" / _PLURAL.get(kind, kind)
+    if not folder.is_dir():
+        raise ValueError(f"no preset kind {kind!r}")  # a programming error, not user input
+    return folder
 
 
 def preset_names(kind: str) -> list[str]:
-    """Names of the presets of ``kind`` ('machine' or 'field') shipped with subsoil."""
+    """Names of the presets of ``kind`` ('machine', 'field', 'realtime', ...) shipped with subsoil."""
     return sorted(p.name[:-5] for p in _preset_dir(kind).iterdir() if p.name.endswith(".toml"))
 
 
 def read_preset(kind: str, name_or_path: str | Path) -> tuple[dict, str]:
-    """Read a preset by shipped name or file path; return its table and a name for messages."""
+    """Read a preset by shipped name or file path; return its table and a name for messages.
+
+    The one reader of every preset kind: a shipped name is looked up in ``presets/<kind>s`` (machine,
+    field) or ``presets/<kind>``; anything ending in ``.toml`` or holding a ``/`` is a file path.
+    """
     text_path = str(name_or_path)
     if text_path.endswith(".toml") or "/" in text_path or Path(text_path).is_file():
         path = Path(text_path)

@@ -76,7 +76,7 @@ def test_survey_log_is_a_run_log(compared):
     (["--compare", "--controller", "none"], "subsoil survey: error: --compare needs a controller for case (c): "
                                             "give --controller FILE or leave it out"),
     (["--controller", "/nonexistent/c.json"], "subsoil survey: error: /nonexistent/c.json: No such file or directory"),
-    (["--settings", "/nonexistent/s.toml"], "subsoil survey: error: /nonexistent/s.toml: no such settings file"),
+    (["--settings", "/nonexistent/s.toml"], "subsoil survey: error: /nonexistent/s.toml: no such compaction preset file"),
 ])
 def test_bad_input(capsys, tmp_path, argv, message):
     assert main(["survey", "--out", str(tmp_path / "o")] + argv) == 2

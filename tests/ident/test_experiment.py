@@ -123,9 +123,11 @@ def test_missing_files_and_columns(tmp_path):
 
 
 def test_settings_errors(tmp_path):
-    with pytest.raises(ConfigError, match="^unknown identification preset 'nope'$"):
+    with pytest.raises(ConfigError, match=r"^unknown identification preset 'nope' \(available: default\)$"):
         load_settings("nope")
-    text = (load_settings.__globals__["resources"].files("subsoil") / "presets" / "identification" /
+    from importlib import resources
+
+    text = (resources.files("subsoil") / "presets" / "identification" /
             "default.toml").read_text().replace('unit = "Hz", source = "paper", note = "highest',
                                                 'unit = "kHz", source = "paper", note = "highest')
     f = tmp_path / "x.toml"

@@ -3,18 +3,33 @@
 from __future__ import annotations
 
 from ..config import format_preset, preset_names, read_preset
-from ..machine import load_machine
 from ._common import add_json, emit
 
-KINDS = ("machine", "field")
+
+def _validators() -> dict:
+    """Each preset kind and the loader that validates it whole (imported when used)."""
+    from ..design.defaults import load_design_defaults
+    from ..hardware.settings import load_realtime
+    from ..ident.experiment import load_settings
+    from ..machine import load_machine
+    from ..plant.field import load_field
+    from ..sim.settings import load_sim_settings
+
+    return {"machine": load_machine, "field": load_field, "simulation": load_sim_settings,
+            "identification": load_settings, "design": load_design_defaults, "realtime": load_realtime,
+            "compaction": None, "trials": None}
+
+
+KINDS = ("machine", "field", "simulation", "identification", "design", "realtime", "compaction", "trials")
+DEFAULTS = {"machine": "nh8160-subsoiler", "field": "field-a", "trials": "paper", "compaction": "mapping"}
 
 
 def register(sub) -> None:
     p = sub.add_parser("config", help="show presets and their provenance")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True, parser_class=type(p))
     show = verbs.add_parser("show", help="print a preset: value, unit and source of every parameter")
-    show.add_argument("--preset", default="nh8160-subsoiler", metavar="NAME|FILE")
-    show.add_argument("--kind", choices=KINDS, default="machine", help="machine (default) or field preset")
+    show.add_argument("--preset", default=None, metavar="NAME|FILE", help="default: the kind's shipped default")
+    show.add_argument("--kind", choices=KINDS, default="machine", help="preset kind (default machine)")
     add_json(show)
     show.set_defaults(func=run_show)
     lst = verbs.add_parser("list", help="list the presets shipped with subsoil")
@@ -23,13 +38,11 @@ def register(sub) -> None:
 
 
 def run_show(args) -> int:
-    table, where = read_preset(args.kind, args.preset)
-    if args.kind == "machine":
-        load_machine(args.preset)  # validate the whole preset before showing it
-    else:
-        from ..plant.field import load_field  # noqa: PLC0415 (field presets are optional to import)
-
-        load_field(args.preset)
+    preset = args.preset or DEFAULTS.get(args.kind, "default")
+    table, where = read_preset(args.kind, preset)
+    validate = _validators()[args.kind]
+    if validate is not None:
+        validate(preset)  # the whole preset is checked before it is shown
     emit(args, table, format_preset(table, where))
     return 0
 

@@ -29,14 +29,12 @@ Each coefficient's unit is the one its term implies (:func:`term_unit`); a wrong
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from ..config import SOURCES
+from ..config import SOURCES, preset_names, read_preset
 from ..errors import ConfigError, DataError, ModelError
 
 __all__ = [
@@ -272,32 +270,14 @@ class DraughtModel:
             raise ConfigError(f"{where}: {exc}") from None
 
 
-def _preset_dir():
-    return resources.files("subsoil") / "presets" / "compaction"
-
-
 def draught_model_names() -> list[str]:
-    """Names of the draught-model presets shipped with subsoil."""
-    return sorted(p.name[:-5] for p in _preset_dir().iterdir() if p.name.endswith(".toml"))
+    """Names of the compaction presets shipped with subsoil (draught models among them)."""
+    return preset_names("compaction")
 
 
 def load_draught_model(name_or_path: str | Path = ILLUSTRATIVE) -> DraughtModel:
     """Load a draught model from a shipped compaction preset name or a TOML path."""
-    text = str(name_or_path)
-    if text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such draught-model file")
-        where, data = str(path), path.read_bytes()
-    else:
-        res = _preset_dir() / f"{text}.toml"
-        if not res.is_file():
-            raise ConfigError(f"unknown draught-model preset '{text}' (available: {', '.join(draught_model_names())})")
-        where, data = f"compaction preset '{text}'", res.read_bytes()
-    try:
-        table = tomllib.loads(data.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    table, where = read_preset("compaction", name_or_path)
     if "draught_model" not in table:
         raise ConfigError(f"{where}: missing section '[draught_model]'")
     return DraughtModel.from_table(table["draught_model"], where=where)

@@ -6,13 +6,11 @@ field presets. A user passes a shipped name or a TOML path of their own.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ..config import build, param
+from ..config import build, param, read_preset
 from ..errors import ConfigError
 from .kriging import KrigingParams
 
@@ -57,21 +55,7 @@ class MappingSettings:
 
 def read_compaction_preset(name_or_path: str | Path) -> tuple[dict[str, Any], str]:
     """Table and display name of a compaction preset (shipped name or TOML path)."""
-    text = str(name_or_path)
-    if text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such settings file")
-        where, data = str(path), path.read_bytes()
-    else:
-        res = resources.files("subsoil") / "presets" / "compaction" / f"{text}.toml"
-        if not res.is_file():
-            raise ConfigError(f"unknown compaction preset '{text}'")
-        where, data = f"compaction preset '{text}'", res.read_bytes()
-    try:
-        return tomllib.loads(data.decode("utf-8")), where
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    return read_preset("compaction", name_or_path)
 
 
 def _section(table: dict, name: str, where: str) -> dict:

@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
-from pathlib import Path
 
-from ..config import build, param
-from ..errors import ConfigError
+from ..config import build, param, read_preset
 
 __all__ = ["DesignDefaults", "SpecDefaults", "AcceptanceDefaults", "PIDFDefaults", "SearchDefaults",
            "RuntimeDefaults", "load_design_defaults"]
@@ -61,18 +57,7 @@ class DesignDefaults:
 
 
 def _read(path: str | None) -> tuple[dict, str]:
-    if path is None:
-        res = resources.files("subsoil") / "presets" / "design" / "default.toml"
-        where, data = "design preset 'default'", res.read_bytes()
-    else:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"{p}: no such design preset file")
-        where, data = str(p), p.read_bytes()
-    try:
-        return tomllib.loads(data.decode("utf-8")), where
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    return read_preset("design", "default" if path is None else path)
 
 
 @lru_cache(maxsize=8)

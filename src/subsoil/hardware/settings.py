@@ -6,12 +6,10 @@ dataclass per section, validated by :func:`subsoil.config.build`.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
-from ..config import build, param
+from ..config import build, param, read_preset
 from ..errors import ConfigError
 
 __all__ = ["LoopSettings", "SafetySettings", "IsobusSettings", "LogSettings", "SimRunSettings", "RealtimeSettings",
@@ -103,19 +101,5 @@ class RealtimeSettings:
 
 def load_realtime(name_or_path: str | Path = DEFAULT_REALTIME) -> RealtimeSettings:
     """Load a realtime preset by shipped name or TOML path."""
-    text = str(name_or_path)
-    if text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such realtime preset file")
-        where, data = str(path), path.read_bytes()
-    else:
-        res = resources.files("subsoil") / "presets" / "realtime" / f"{text}.toml"
-        if not res.is_file():
-            raise ConfigError(f"unknown realtime preset '{text}'")
-        where, data = f"realtime preset '{text}'", res.read_bytes()
-    try:
-        table = tomllib.loads(data.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    table, where = read_preset("realtime", name_or_path)
     return build(RealtimeSettings, table, where=where)

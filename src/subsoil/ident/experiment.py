@@ -21,14 +21,12 @@ import csv
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 
 import control
 import numpy as np
-import tomllib
 
-from ..config import build, param
+from ..config import build, param, read_preset
 from ..errors import ConfigError, DataError, SpecError
 from ..lti import siso_tf
 from ..plant.tractor import combined_state_space
@@ -97,21 +95,7 @@ class IdentSettings:
 
 def load_settings(name_or_path: str | Path = DEFAULT_SETTINGS) -> IdentSettings:
     """Identification preset by shipped name (``presets/identification/<name>.toml``) or TOML path."""
-    text = str(name_or_path)
-    if text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        if not path.is_file():
-            raise ConfigError(f"{path}: no such identification preset file")
-        where, data = str(path), path.read_bytes()
-    else:
-        res = resources.files("subsoil") / "presets" / "identification" / f"{text}.toml"
-        if not res.is_file():
-            raise ConfigError(f"unknown identification preset '{text}'")
-        where, data = f"identification preset '{text}'", res.read_bytes()
-    try:
-        table = tomllib.loads(data.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    table, where = read_preset("identification", name_or_path)
     unknown = sorted(set(table) - {"excitation", "experiment", "fit"})
     if unknown:
         raise ConfigError(f"{where}: unknown section '[{unknown[0]}]'")

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 
-from ..config import build, param
+from ..config import build, param, read_preset
 from ..errors import ConfigError
 from .metrics import METRIC_NAMES
 
@@ -85,8 +83,7 @@ def _free(entry: dict, where: str) -> FreeParameter:
 
 def load_paper_trials() -> dict[str, TrialSpec]:
     """The shipped trials, by name."""
-    where = "trial preset 'paper'"
-    table = tomllib.loads((resources.files("subsoil") / "presets/trials/paper.toml").read_text())
+    table, where = read_preset("trials", "paper")
     out = {}
     for name, t in table.items():
         figures = tuple(_figure(e, f"{where} [{name}]") for e in t.get("figure", []))

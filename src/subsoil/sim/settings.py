@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
-from ..config import build, param
+from ..config import build, param, read_preset
 from ..errors import ConfigError
 
 __all__ = ["SimSettings", "load_sim_settings"]
@@ -38,16 +36,9 @@ class SimSettings:
         return round(self.plant_rate / self.control_rate)
 
 
-def load_sim_settings(path: str | Path | None = None) -> SimSettings:
-    """Shipped defaults, or a user's TOML file with a ``[simulation]`` table."""
-    if path is None:
-        where, data = "simulation preset 'default'", (resources.files("subsoil") / "presets/simulation/default.toml").read_text()
-    else:
-        where, data = str(path), Path(path).read_text()
-    try:
-        table = tomllib.loads(data)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+def load_sim_settings(name_or_path: str | Path = "default") -> SimSettings:
+    """Shipped defaults (``presets/simulation/default.toml``), or a user's TOML with ``[simulation]``."""
+    table, where = read_preset("simulation", name_or_path)
     if "simulation" not in table:
         raise ConfigError(f"{where}: missing section '[simulation]'")
     return build(SimSettings, table["simulation"], where=where, section="simulation")

@@ -70,3 +70,16 @@ def test_config_show_prints_sources(capsys):
     assert main(["config", "show"]) == 0
     out = capsys.readouterr().out
     assert re.search(r"tractor\.mass\s+5500\s+kg\s+reconstructed", out)
+
+
+@pytest.mark.parametrize("kind", ["machine", "field", "simulation", "identification", "design", "realtime",
+                                  "compaction", "trials"])
+def test_every_shipped_preset_kind_shows_and_validates(capsys, kind):
+    assert main(["config", "show", "--kind", kind]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"# {kind} preset '")
+
+
+def test_unknown_preset_of_another_kind(capsys):
+    assert main(["config", "show", "--kind", "realtime", "--preset", "tractor9"]) == 2
+    assert "unknown realtime preset 'tractor9' (available: default)" in capsys.readouterr().err

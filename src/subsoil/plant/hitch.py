@@ -136,10 +136,24 @@ class Hitch:
         np.maximum(hitch, lower, out=hitch)
         np.minimum(hitch, upper, out=hitch)
         x = state[:, 0]
-        if x.min() <= lower[0] or x.max() >= upper[0]:
+        if Hitch.reaches_stop(x, lower, upper):
             at_stop = ((x <= lower[0]) & (state[:, 1] < 0)) | ((x >= upper[0]) & (state[:, 1] > 0))
             state[at_stop, 1] = 0.0
         return state
+
+    @staticmethod
+    def clip_flow(state: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """The flow limit of :meth:`clip_states` alone (column 1, in place). While no position
+        :meth:`reaches_stop`, this is all :meth:`clip_states` does."""
+        rate = state[:, 1]
+        np.maximum(rate, lower[1], out=rate)
+        np.minimum(rate, upper[1], out=rate)
+        return state
+
+    @staticmethod
+    def reaches_stop(x: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> bool:
+        """Whether any position in ``x`` (any shape, the state's column 0) is on or beyond an end stop."""
+        return bool(np.minimum.reduce(x, axis=None) <= lower[0] or np.maximum.reduce(x, axis=None) >= upper[0])
 
     def step(self, state: np.ndarray, v: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Advance ``state`` (batch, 2) by ``dt`` with set point ``v`` held; return (state, xddot).

@@ -214,9 +214,8 @@ class Twin:
                              self.speed * sample(g2, xr), sample("soil", x), sample(self._rho, x),
                              sample(self._moisture, x)])
         # Gamma's rows of the four tyre inputs, weighted by them: the part of u Gamma fixed by the field
-        tyres = self._ex[:4].transpose(2, 1, 0)[..., None]  # (length, batch, 4, 1)
-        g = self._gam_t
-        self._tyre_term = tyres[:, :, 0] * g[0] + tyres[:, :, 1] * g[1] + tyres[:, :, 2] * g[2] + tyres[:, :, 3] * g[3]
+        # (one (length, 4) @ (4, nstates) product per field, so a field's numbers do not depend on the batch)
+        self._tyre_term = np.matmul(self._ex[:4].transpose(1, 2, 0), self._gam_t[:4]).transpose(1, 0, 2)
         # sensor positions as the per-step code has them: tine at speed * (k dt)
         x_tine = self.speed * (ks * self.dt)
         surf = self.surface
@@ -263,9 +262,12 @@ class Twin:
         return draught_n(self.field.soil, ex[_RHO], ex[_MOIST], depth)
 
     def _soil_force(self, ex: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        return self._force_from(self._draught(ex, depth))
+
+    def _force_from(self, draught: np.ndarray) -> np.ndarray:
         if self.field.soil is None:
             return np.zeros(self.batch)
-        return vertical_force_n(self._draught(ex, depth), self.field.soil)
+        return vertical_force_n(draught, self.field.soil)
 
     def _sense(self, j0: int, states: np.ndarray) -> None:
         """Step both sensors over the steps whose machine states (after the step) are ``states``
@@ -313,39 +315,49 @@ class Twin:
         # u Gamma = tyre part (field) + soil force part (held) + valve part (held unless dead band)
         g = self._gam_t
         held = self._force[:, None] * g[4]
-        lower, upper = self._bounds
         states = np.empty((steps + 1,) + self.state.shape)
         states[0] = self.state
         if self.machine.hitch.dead_band <= 0:
             # the valve drives towards the saturated command itself: constant over the call
             term = tyre + (held + (hitch.saturate(v) - v0)[:, None] * g[5])
-            for i in range(steps):
-                nxt = states[i + 1]
-                np.matmul(states[i], self._phi_t, out=nxt)
-                nxt += term[i]
-                hitch.clip_states(nxt, lower, upper)
+            self._integrate(states, lambda i: term[i], hitch.clip_flow)
+            if hitch.reaches_stop(states[1:, :, 0], *self._bounds):  # rare: redo with the end stops
+                self._integrate(states, lambda i: term[i], hitch.clip_states)
         else:
             absolute = np.empty((self.batch, 2))
-            for i in range(steps):
-                nxt = states[i + 1]
+
+            def term(i):
                 absolute[:] = states[i, :, :2]
                 absolute[:, 0] += v0
-                drive = hitch.drive(absolute, v) - v0
-                np.matmul(states[i], self._phi_t, out=nxt)
-                nxt += tyre[i] + (held + drive[:, None] * g[5])
-                hitch.clip_states(nxt, lower, upper)
+                return tyre[i] + (held + (hitch.drive(absolute, v) - v0)[:, None] * g[5])
+
+            self._integrate(states, term, hitch.clip_states)
         self.state = states[steps].copy()
         self.k += steps
         self._sense(j0 + 1, states[1:])
         ex = self._exogenous(self.k)
-        self._force = self._soil_force(ex, self._depth(ex))
-        return self.readings()
+        depth = self._depth(ex)
+        draught = self._draught(ex, depth)
+        self._force = self._force_from(draught)
+        return self._readings(ex, depth, draught)
+
+    def _integrate(self, states: np.ndarray, term, clip) -> None:
+        """``states[i + 1] = clip(states[i] Phi + term(i))`` for the call's steps, in place."""
+        lower, upper = self._bounds
+        for i in range(states.shape[0] - 1):
+            nxt = states[i + 1]
+            np.matmul(states[i], self._phi_t, out=nxt)
+            nxt += term(i)
+            clip(nxt, lower, upper)
 
     def readings(self) -> Readings:
         """Sensor outputs and truth now."""
-        wp = self.machine.wheel_sensor
         ex = self._exogenous(self.k)
         depth = self._depth(ex)
+        return self._readings(ex, depth, self._draught(ex, depth))
+
+    def _readings(self, ex: np.ndarray, depth: np.ndarray, draught: np.ndarray) -> Readings:
+        wp = self.machine.wheel_sensor
         return Readings(
             t_s=self.t,
             x_m=np.full(self.batch, self.x_tine),
@@ -354,7 +366,7 @@ class Twin:
             ultrasonic_m=self._us.copy(),
             depth_wheel_m=depth_from_frame_height(self.calibration.height_m(self._lvdt), wp),
             depth_ultrasonic_m=depth_from_frame_height(self.ultrasonic.frame_height(self._us), wp, 0.0),
-            draught_n=self._draught(ex, depth),
+            draught_n=draught,
             moisture_pct=ex[_MOIST].copy(),
             bulk_density=ex[_RHO].copy(),
             hitch_position_v=self.state[:, 0] + self.machine.hitch.v_nominal,

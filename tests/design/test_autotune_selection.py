@@ -3,11 +3,12 @@
 import re
 from dataclasses import replace
 
+import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
 from subsoil.design.autotune import (AutotuneLimits, Candidate, choose, design_candidates, load_autotune_limits,
-                                     ranked, screen, verify_candidates)
+                                     paired_wins, ranked, screen, verify_candidates)
 from subsoil.errors import ConfigError
 from subsoil.machine import load_machine
 from subsoil.plant.analysis import analyse_machine
@@ -119,4 +120,12 @@ def test_verification_drives_every_candidate_on_the_same_fields_as_a_trial():
     assert ver.reference_true_m["median"] == pytest.approx(alone["true"]["median"], rel=1e-9)
     p = by["p"].range_measured_m
     assert p["p10"] <= p["median"] <= p["p90"]
+    assert len(by["p"].field_ranges_measured_m) == 2
+    assert np.median(by["p"].field_ranges_measured_m) == pytest.approx(p["median"], rel=1e-12)
     assert choose(out) is by["p"]
+
+
+def test_paired_wins_count_fields_both_ways():
+    a = Candidate("a", {}, field_ranges_measured_m=(0.05, 0.06, 0.07, 0.04))
+    b = Candidate("b", {}, field_ranges_measured_m=(0.06, 0.06, 0.05, 0.03))
+    assert paired_wins(a, b) == (1, 4) and paired_wins(b, a) == (2, 4)  # one tie counts for neither

@@ -159,7 +159,11 @@ def _why(chosen, cands, ver, limits) -> str:
     text = (f"{chosen.kind}: lowest median measured range {_mm(chosen.range_measured_m)} mm of the "
             f"{len(eligible)} candidate(s) with {lim}")
     if len(eligible) > 1:
-        text += f"; next {eligible[1].kind} {_mm(eligible[1].range_measured_m)} mm"
+        from ..design.autotune import paired_wins  # noqa: PLC0415
+
+        wins, n = paired_wins(chosen, eligible[1])
+        text += (f"; next {eligible[1].kind} {_mm(eligible[1].range_measured_m)} mm "
+                 f"({chosen.kind} lower on {wins} of the {n} same fields)")
     change = 100.0 * (chosen.range_measured_m["median"] / ref - 1.0)
     text += f"; no control {1e3 * ref:.1f} mm ({change:+.0f} %)"
     return text

@@ -27,7 +27,7 @@ from ..errors import ConfigError, DataError, ModelError, SpecError
 from .controller_json import design_controller
 
 __all__ = ["AutotuneLimits", "Candidate", "Verification", "load_autotune_limits", "design_candidates",
-           "screen", "verify_candidates", "choose", "ranked", "autotune"]
+           "screen", "verify_candidates", "choose", "paired_wins", "ranked", "autotune"]
 
 LOOPS = ("discrete", "delay")
 
@@ -80,6 +80,9 @@ class Candidate:
     range_measured_m, range_true_m : dict or None
         ``{median, p10, p90}`` of the depth range (m) over the random fields, as the depth sensor
         saw it and as it truly was; None when the candidate was not driven on the twin.
+    field_ranges_measured_m : tuple of float
+        Measured depth range (m) of each random field, in field order (the same fields for every
+        candidate, so two candidates compare field by field).
     """
 
     kind: str
@@ -87,6 +90,7 @@ class Candidate:
     rejected: str | None = None
     range_measured_m: dict | None = None
     range_true_m: dict | None = None
+    field_ranges_measured_m: tuple = ()
 
     @property
     def eligible(self) -> bool:
@@ -189,8 +193,10 @@ def verify_candidates(candidates: list[Candidate], machine, field, field_name: s
                          runs=runs, seed=seed, settings=settings, progress=progress)
     for i, c in enumerate(out):
         if c.kind in results:
-            s = results[c.kind].summary()["range_m"]
-            out[i] = replace(c, range_measured_m=s["measured"], range_true_m=s["true"])
+            r = results[c.kind]
+            s = r.summary()["range_m"]
+            out[i] = replace(c, range_measured_m=s["measured"], range_true_m=s["true"],
+                             field_ranges_measured_m=tuple(float(v) for v in r.measured.range_m))
     ref = results[reference]
     s = ref.summary()["range_m"]
     ver = Verification(field=field_name, speed_m_s=float(speed_m_s), length_m=float(length_m),
@@ -205,6 +211,12 @@ def choose(candidates: list[Candidate]) -> Candidate | None:
     if not eligible:
         return None
     return min(eligible, key=lambda c: c.range_measured_m["median"])
+
+
+def paired_wins(a: Candidate, b: Candidate) -> tuple[int, int]:
+    """(fields on which ``a``'s measured range is below ``b``'s, fields compared): same fields, paired."""
+    pairs = list(zip(a.field_ranges_measured_m, b.field_ranges_measured_m))
+    return sum(x < y for x, y in pairs), len(pairs)
 
 
 def ranked(candidates: list[Candidate]) -> list[Candidate]:

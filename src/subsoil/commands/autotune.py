@@ -6,6 +6,8 @@
         [--settling-time S] [--overshoot PCT] [--autotune-preset FILE] [--out DIR] [--json]
 
 Writes ``DIR/hitch_model.json``, ``DIR/<type>.json`` per design and ``DIR/controller.json`` (the pick).
+Exit status 0 with a pick, 1 when every candidate was rejected (nothing deployed), 2 on bad input.
+The verification always runs on the twin of ``--preset``, also when the model comes from ``--data``.
 """
 
 from __future__ import annotations

@@ -190,27 +190,46 @@ def _bound_std(plant, uncontrolled, settings) -> float:
 
 
 def _sensitivity(machine, controllers, runs, seed, settings, summary, progress) -> list[str]:
-    """Field A again with a clean surface (no clods, no stubble): how much of the controlled depth
-    variation comes from what the wheel meets rather than from the soil profile."""
+    """Field A again, the same fields, with a clean surface (no clods, no stubble) and/or the wheel
+    beside the tine instead of ahead of it: where the twin's controlled figures part from the paper's."""
+    import dataclasses
+
+    from ..commands._controllers import design_for_machine
+    from ..controllers.factory import from_json
     from ..plant.field import load_field
 
     trial = load_paper_trials()["field-a"]
-    progress("      sensitivity: field A without clods and stubble")
-    clean = load_field(trial.field).without("clods", "stubble")
-    results = run_trials(machine, clean, controllers, speed_m_s=trial.speed_m_s, length_m=trial.length_m,
-                         runs=runs, seed=seed, settings=settings)
+    field = load_field(trial.field)
+    beside = dataclasses.replace(machine, wheel_sensor=dataclasses.replace(machine.wheel_sensor, ahead_of_tine=0.0))
+    ahead = machine.wheel_sensor.ahead_of_tine
+    variants = {
+        f"clean surface, wheel {ahead:g} m ahead": (machine, field.without("clods", "stubble")),
+        "as calibrated, wheel beside the tine": (beside, field),
+        "clean surface, wheel beside the tine": (beside, field.without("clods", "stubble")),
+    }
     full = summary["trials"]["field-a"]
-    summ = {k: r.summary() for k, r in results.items()}
-    summary["sensitivity_field_a_clean"] = summ
-    md = ["## 5. Why the twin and the paper differ: field A with a clean surface", "",
-          "The same fields without clods and stubble (the soil profile, ruts and wheel sinkage stay). The "
-          "wheel reads clods and uncrushed stalks as steps in the surface; a fast controller answers them by "
-          "lifting the tine, so they enter the true depth too. Ranges in mm, median over the fields.", "",
-          "| controller | measured, as calibrated | measured, clean surface | true, as calibrated | true, clean surface |",
-          "|---|---|---|---|---|"]
+    table = {f"as calibrated, wheel {ahead:g} m ahead": full}
+    for label, (m, f) in variants.items():
+        progress(f"      sensitivity: field A, {label}")
+        # the same designs (they depend on the hitch only), fresh run-time state
+        ctrls = {k: (None if c is None else from_json(design_for_machine(k, m, settings))) for k, c in controllers.items()}
+        results = run_trials(m, f, ctrls, speed_m_s=trial.speed_m_s, length_m=trial.length_m, runs=runs,
+                             seed=seed, settings=settings)
+        table[label] = {k: r.summary() for k, r in results.items()}
+    summary["sensitivity_field_a"] = table
+    labels = list(table)
+    md = ["## 5. Where the twin and the paper part: field A, the same fields, two changes", "",
+          "The wheel reads clods and uncrushed stalks as steps in the surface, and a fast controller answers "
+          "them by moving the tine. And a wheel ahead of the tine reports now the depth the tine will have "
+          f"{ahead / trial.speed_m_s:.1f} s later, so a controller that takes it for the present depth acts early: "
+          "the measured depth looks better than the tine's. (The sensor position is an assumption of the "
+          "machine preset; the paper does not give it.) Depth range in mm, median over the fields, "
+          "measured / true. The designs are the preset's, as in `subsoil trial --controller TYPE`.", "",
+          "| controller | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
     for k in CONTROLLERS:
-        md.append(f"| {k} | {_mm(full[k]['range_m']['measured']['median'])} | {_mm(summ[k]['range_m']['measured']['median'])} | "
-                  f"{_mm(full[k]['range_m']['true']['median'])} | {_mm(summ[k]['range_m']['true']['median'])} |")
+        cells = [f"{_mm(table[v][k]['range_m']['measured']['median'])} / {_mm(table[v][k]['range_m']['true']['median'])}"
+                 for v in labels]
+        md.append(f"| {k} | " + " | ".join(cells) + " |")
     return md + [""]
 
 

@@ -323,34 +323,43 @@ class WheelSensor:
         """
         dt = _check_dt(dt)
         ground = np.asarray(ground_m, dtype=float)
-        frame_y = np.broadcast_to(np.asarray(frame_y_m, dtype=float), ground.shape)
+        frame_y = np.asarray(frame_y_m, dtype=float)
+        if frame_y.shape != ground.shape:
+            frame_y = np.broadcast_to(frame_y, ground.shape)
         m = ground.shape[0]
         y, v, y_f_prev = state[:, _Y], state[:, _V], state[:, _YF]
         was_on = state[:, _CONTACT] > 0.5
         inv_dt = 1.0 / dt
+        # the pivot's speed over each step (the damper's reference)
+        frame_v = np.concatenate([frame_y[:1] - y_f_prev, frame_y[1:] - frame_y[:-1]]) * inv_dt
         done = 0
         if m > 1 and was_on.all() and not np.isnan(y).any():
             # Rolling on: while every wheel stays on the ground its path is the ground itself, so the
             # steps are computed at once and checked; the loop below takes over from the first step
             # where a wheel would lift off or hang on its stop (same arithmetic, same numbers).
-            done, v_ground = self._on_ground_steps(y, v, y_f_prev, ground, frame_y, dt, inv_dt)
+            done, v_ground = self._on_ground_steps(y, v, ground, frame_y, frame_v, dt, inv_dt)
             if done:
-                y, v, y_f_prev = ground[done - 1], v_ground[done - 1], frame_y[done - 1]
+                y, v = ground[done - 1], v_ground[done - 1]
         for j in range(done, m):
-            y, v, y_f_prev, was_on = self._free_step(state, j == 0, y, v, y_f_prev, was_on,
-                                                     ground[j], frame_y[j], dt, inv_dt)
+            y, v, was_on = self._free_step(state if j == 0 else None, y, v, was_on, ground[j], frame_y[j],
+                                           frame_v[j], dt, inv_dt)
         new = np.empty_like(state)
         new[:, _Y] = y
         new[:, _V] = v
-        new[:, _YF] = y_f_prev
+        new[:, _YF] = frame_y[-1]
         new[:, _CONTACT] = was_on if done < m else True
         new[:, _H0] = state[:, _H0]
         noise = None
         if rng is not None and self.params.lvdt_noise > 0:
             noise = _last_of_draws(rng, state.shape[0], m)
-        return new, self._lvdt_volts(y_f_prev - y, noise)
+        return new, self._lvdt_volts(frame_y[-1] - y, noise)
 
-    def _on_ground_steps(self, y, v, y_f_prev, ground, frame_y, dt, inv_dt):
+    def _accel(self, y, v, y_f, v_f):
+        # arm force (gravity + equivalent spring, preloaded to W at h_nom) and relative damping, per
+        # unit mass: m a = -(W + k (h_nom - h)) - c (v - v_f),  h = y_f - y
+        return self._a0 + self._k_m * (y_f - y) - self._c_m * (v - v_f)
+
+    def _on_ground_steps(self, y, v, ground, frame_y, frame_v, dt, inv_dt):
         """Steps (from the first) over which every wheel stays on the ground, and its speeds (m, batch).
 
         On the ground the wheel's height is the ground's and its speed the ground's over the step, so
@@ -358,52 +367,49 @@ class WheelSensor:
         """
         y_prev = np.concatenate([y[None], ground[:-1]])
         v_ground = (ground - y_prev) * inv_dt
-        if self.restitution > 0:
-            v_ground += 0.0  # the per-step rule adds a zero bounce when rolling on
         v_prev = np.concatenate([v[None], v_ground[:-1]])
-        yf_prev = np.concatenate([y_f_prev[None], frame_y[:-1]])
-        accel = self._a0 + self._k_m * (frame_y - y_prev) - self._c_m * (v_prev - (frame_y - yf_prev) * inv_dt)
-        v_free = v_prev + accel * dt
+        v_free = v_prev + self._accel(y_prev, v_prev, frame_y, frame_v) * dt
         stays = (y_prev + v_free * dt <= ground) & ~(frame_y - ground > self.params.stroke_max)
         ok = stays.all(axis=1)
         return (ground.shape[0] if ok.all() else int(np.argmin(ok))), v_ground
 
-    def _free_step(self, state, first, y, v, y_f_prev, was_on, ground, y_f, dt, inv_dt):
-        """One step of the arm with unilateral contact; returns the new (y, v, y_f, on_ground)."""
+    def _free_step(self, state, y, v, was_on, ground, y_f, v_f, dt, inv_dt):
+        """One step of the arm with unilateral contact; returns the new (y, v, on_ground).
+
+        ``state`` (the state the run started from) is given for the run's first step only: a wheel
+        that has not been placed yet (NaN height) is hung ``frame_height`` below the pivot, at rest.
+        """
         p = self.params
-        if first and np.isnan(y).any():  # first step: hang the wheel frame_height below the pivot, at rest
+        if state is not None and np.isnan(y).any():
             fresh = np.isnan(y)
             y = np.where(fresh, y_f - state[:, _H0], y)
-            y_f_prev = np.where(fresh, y_f, y_f_prev)
+            v_f = np.where(fresh, 0.0, v_f)  # no pivot motion before the first step
             v = np.where(fresh, 0.0, v)
             was_on = was_on & ~fresh
             ground_prev = np.where(fresh, ground, y)
         else:
             ground_prev = y  # on the ground last step => its height was y (used only where was_on)
-        # arm force (gravity + equivalent spring, preloaded to W at h_nom) and relative damping:
-        # m a = -(W + k (h_nom - h)) - c (v - v_f),  h = y_f - y
-        accel = self._a0 + self._k_m * (y_f - y) - self._c_m * (v - (y_f - y_f_prev) * inv_dt)
         # semi-implicit (symplectic) Euler: w_n dt << 1 at plant rates, energy-neutral for the free arm
-        v_new = v + accel * dt
+        v_new = v + self._accel(y, v, y_f, v_f) * dt
         y_new = y + v_new * dt
         # unilateral contact: the wheel cannot be below the ground. Rolling on (was on, still on): it
-        # moves with the ground. Landing: it bounces off with the restitution times its approach speed.
+        # moves with the ground. Landing: it bounces off with the restitution times its approach
+        # speed (a ground that was not under the wheel has no speed of its own).
         on_ground = y_new <= ground
-        v_ground = np.where(was_on, (ground - ground_prev) * inv_dt, 0.0)
-        if self.restitution > 0:
-            bounce = np.where(was_on, 0.0, self.restitution * np.maximum(v_ground - v_new, 0.0))
-            v_new = np.where(on_ground, v_ground + bounce, v_new)
-        else:
-            v_new = np.where(on_ground, v_ground, v_new)
+        landing = on_ground & ~was_on
+        v_ground = np.where(on_ground, (ground - ground_prev) * inv_dt, v_new)
+        if landing.any():
+            bounce = self.restitution * np.maximum(0.0 - v_new, 0.0) if self.restitution > 0 else 0.0
+            v_ground = np.where(landing, bounce, v_ground)
+        v_new = v_ground
         y_new = np.where(on_ground, ground, y_new)
         # arm end stops: the frame drags the hanging wheel up at stroke_max
         hanging = y_f - y_new > p.stroke_max
         if hanging.any():
-            v_f = (y_f - y_f_prev) * inv_dt
             y_new = np.where(hanging, y_f - p.stroke_max, y_new)
             v_new = np.where(hanging, np.maximum(v_new, v_f), v_new)
             on_ground = y_new <= ground + 1e-12
-        return y_new, v_new, y_f, on_ground
+        return y_new, v_new, on_ground
 
     @staticmethod
     def frame_height(state: np.ndarray) -> np.ndarray:

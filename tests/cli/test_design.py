@@ -52,6 +52,8 @@ def test_unreachable_specs_exit_2(capsys, tmp_path):
         (["--settling-time", "-1"], "subsoil design: error: --settling-time must be a positive number, got -1"),
         (["--overshoot", "0"], "subsoil design: error: overshoot must be between 0 and 100 %, got 0"),
         (["--zeta", "1.5"], "subsoil design: error: zeta must be between 0 and 1 (an underdamped design point), got 1.5"),
+        (["--plot", "locus"], "subsoil design: error: argument --plot: locus: figure file name has no extension; "
+                              "use one of .avif, .eps, .gif, .jpeg, .jpg, .pdf, .pgf, .png, .ps, .raw, .rgba, .svg, .svgz, .tif, .tiff, .webp"),
     ],
 )
 def test_bad_input_one_line(capsys, argv, message):

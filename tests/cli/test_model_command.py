@@ -24,7 +24,26 @@ def test_model_human_output(capsys):
     assert "2.641 Hz" in out
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--preset", "tractor-x"], "subsoil model: error: unknown machine preset 'tractor-x' (available: nh8160-subsoiler)"),
+    (["--plot", "bode.txt"], "subsoil model: error: argument --plot: bode.txt: figure file name has '.txt'; "
+                             "use one of .avif, .eps, .gif, .jpeg, .jpg, .pdf, .pgf, .png, .ps, .raw, .rgba, .svg, .svgz, .tif, .tiff, .webp"),
+    (["--plot", "bode"], "subsoil model: error: argument --plot: bode: figure file name has no extension; "
+                         "use one of .avif, .eps, .gif, .jpeg, .jpg, .pdf, .pgf, .png, .ps, .raw, .rgba, .svg, .svgz, .tif, .tiff, .webp"),
+])
+def test_bad_input(capsys, argv, message):
+    assert main(["model", *argv]) == 2
+    assert capsys.readouterr().err.strip() == message
+
+
+def test_plot_into_a_directory_is_refused(capsys, tmp_path):
+    assert main(["model", "--plot", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"subsoil model: error: argument --plot: {tmp_path}: is a directory, expected a figure file name such as "
+        f"{tmp_path / 'figure.png'}")
+    assert list(tmp_path.iterdir()) == []  # matplotlib would have written a .png beside it
+
+
 def test_unknown_command_is_usage_error(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(["fly"])
-    assert info.value.code == 2
+    assert main(["fly"]) == 2
+    assert capsys.readouterr().err.startswith("subsoil: error: argument COMMAND: invalid choice: 'fly'")

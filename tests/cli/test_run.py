@@ -94,6 +94,7 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
     (["run", "--backend", "isobus", "--interface", "socketcan"],
      "subsoil run: error: a real tractor needs a sensor source (LVDT ADC) for the isobus backend, "
      "which subsoil does not drive yet; use --interface virtual"),
+    (["run", "--fast", "--seed", "-1"], "subsoil run: error: argument --seed: must be between 0 and 4294967295, got -1"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, argv, message):
     assert main(argv) == 2
@@ -107,6 +108,18 @@ def test_existing_log_is_refused(tmp_path, capsys):
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         f"subsoil run: error: {path}: run log already exists (refusing to overwrite)")
     assert path.read_text() == "survey"
+
+
+def test_log_in_a_missing_folder_or_a_directory(tmp_path, capsys):
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("x")
+    assert main(["run", "--fast", "--duration", "1", "--seed", "1", "--log", str(not_a_folder / "r.sqlite")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"subsoil run: error: {not_a_folder / 'r.sqlite'}: cannot create the run log (unable to open database "
+        "file; does the folder exist and is it writable?)")
+    assert main(["run", "--fast", "--duration", "1", "--seed", "1", "--log", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"subsoil run: error: {tmp_path}: is a directory, expected a run log file name")
 
 
 def test_bad_controller_json(tmp_path, capsys):

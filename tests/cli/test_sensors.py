@@ -42,6 +42,9 @@ def test_human_table(capsys):
         (["--length", "nan"], "subsoil sensors: error: --length must be > 0, got nan"),
         (["--surface", "mars"], "subsoil sensors: error: unknown field preset 'mars' (available: asphalt, field-a, field-b, soil-road)"),
         (["--surface", "/nonexistent/f.toml"], "subsoil sensors: error: /nonexistent/f.toml: no such field preset file"),
+        (["--seed", "-3"], "subsoil sensors: error: argument --seed: must be between 0 and 4294967295, got -3"),
+        (["--plot", "s.xls"], "subsoil sensors: error: argument --plot: s.xls: figure file name has '.xls'; "
+                              "use one of .avif, .eps, .gif, .jpeg, .jpg, .pdf, .pgf, .png, .ps, .raw, .rgba, .svg, .svgz, .tif, .tiff, .webp"),
     ],
 )
 def test_bad_input(capsys, argv, message):

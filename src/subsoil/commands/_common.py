@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -9,11 +10,34 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["emit", "add_json", "add_preset", "to_jsonable", "progress"]
+__all__ = ["emit", "add_json", "add_preset", "to_jsonable", "progress", "figure_file", "seed_number"]
 
 
 def add_json(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+
+
+def figure_file(text: str) -> str:
+    """argparse type of a ``--plot`` file: a name matplotlib can write, checked before the run starts."""
+    from ..errors import DataError  # noqa: PLC0415
+    from ..report.figures import check_figure_path  # noqa: PLC0415 (matplotlib only when --plot is given)
+
+    try:
+        check_figure_path(text)
+    except DataError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def seed_number(text: str) -> int:
+    """argparse type of a ``--seed``: a whole number 0 .. 2**32 - 1 (what numpy's generators accept)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value < 2**32:
+        raise argparse.ArgumentTypeError(f"must be between 0 and {2**32 - 1}, got {value}")
+    return value
 
 
 def add_preset(parser, default: str = "nh8160-subsoiler") -> None:

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, progress, seed_number
 
 
 def register(sub) -> None:
     p = sub.add_parser("calibrate", help="fit a field's surface to the paper's uncontrolled figures")
     p.add_argument("--trial", default="field-a", help="trial of presets/trials/paper.toml (default field-a)")
     p.add_argument("--runs", type=int, default=20, metavar="N", help="random fields per evaluation (default 20)")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="common random numbers (default fresh)")
+    p.add_argument("--seed", type=seed_number, default=None, metavar="S", help="common random numbers (default fresh)")
     p.add_argument("--max-evaluations", type=int, default=24, metavar="K")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--out", metavar="FILE.toml", help="write the calibrated field preset here")

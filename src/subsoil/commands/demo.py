@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, progress, seed_number
 
 
 def register(sub) -> None:
@@ -10,7 +10,7 @@ def register(sub) -> None:
     add_preset(p)
     p.add_argument("--out", default="out/demo", metavar="DIR", help="report folder (default out/demo)")
     p.add_argument("--runs", type=int, default=None, metavar="N", help="random fields per trial (default 20)")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="repeat a demo (default: fresh, printed)")
+    p.add_argument("--seed", type=seed_number, default=None, metavar="S", help="repeat a demo (default: fresh, printed)")
     add_json(p)
     p.set_defaults(func=run)
 

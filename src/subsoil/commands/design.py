@@ -9,7 +9,7 @@ from ..design.controller_json import ALL_TYPES, design_controller
 from ..design.defaults import load_design_defaults
 from ..errors import SpecError
 from ..machine import load_machine
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, figure_file, progress
 
 __all__ = ["register", "run"]
 
@@ -32,7 +32,7 @@ def register(sub) -> None:
                    help="run-time PID anti-windup (default clamp = conditional integration)")
     p.add_argument("--design-preset", metavar="FILE", help="design defaults TOML (default: shipped)")
     p.add_argument("--out", metavar="CTRL.json", help="write the controller JSON here")
-    p.add_argument("--plot", metavar="FILE.png", help="root locus and step responses figure")
+    p.add_argument("--plot", type=figure_file, metavar="FILE.png", help="root locus and step responses figure")
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import DataError
 from ..lti import factored, save_model
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, figure_file, progress, seed_number
 
 
 def register(sub) -> None:
@@ -24,7 +24,7 @@ def register(sub) -> None:
     p.add_argument("--ident-preset", default="default", metavar="NAME|FILE",
                    help="identification preset: excitation, twin noise, fit defaults (default 'default')")
     p.add_argument("--periods", type=int, metavar="P", help="twin: measured periods (default from the preset)")
-    p.add_argument("--seed", type=int, default=0, help="twin: seed of the multisine and the noise (default 0)")
+    p.add_argument("--seed", type=seed_number, default=0, help="twin: seed of the multisine and the noise (default 0)")
     p.add_argument("--save-data", metavar="FILE", help="twin: write the measured t,u,y as CSV (or .mat)")
     p.add_argument("--period", type=int, metavar="N", help="samples per excitation period (data file)")
     p.add_argument("--discard", type=int, default=1, metavar="P", help="transient periods to drop (default 1)")
@@ -37,7 +37,7 @@ def register(sub) -> None:
                    help="u reached the plant through a zero-order hold: exact (default), as a half-sample "
                         "delay and sinc (zoh-approx), or u is continuous (none)")
     p.add_argument("--out", metavar="model.json", help="write the model JSON that design and trial read")
-    p.add_argument("--plot", metavar="bode.png", help="write the Bode figure of FRF and fit")
+    p.add_argument("--plot", type=figure_file, metavar="bode.png", help="write the Bode figure of FRF and fit")
     add_json(p)
     p.set_defaults(func=run)
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 from ..lti import dc_gain, factored, poles_list, to_json
 from ..machine import load_machine
 from ..plant.analysis import analyse_machine, bode_mismatch
-from ._common import add_json, add_preset, emit
+from ._common import add_json, add_preset, emit, figure_file
 
 
 def register(sub) -> None:
     p = sub.add_parser("model", help="combined tractor + hitch model: full and reduced transfer, modes")
     add_preset(p)
-    p.add_argument("--plot", metavar="FILE.png", help="Bode diagram of full vs reduced model")
+    p.add_argument("--plot", type=figure_file, metavar="FILE.png", help="Bode diagram of full vs reduced model")
     add_json(p)
     p.set_defaults(func=run)
 

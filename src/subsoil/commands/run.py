@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DataError
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, progress, seed_number
 
 BACKENDS = ("sim", "isobus", "replay")
 INTERFACES = ("virtual", "socketcan")
@@ -47,7 +47,7 @@ def register(sub) -> None:
     p.add_argument("--setpoint", type=float, default=None, metavar="M", help="depth set point in m (default preset)")
     p.add_argument("--field", default="field-a", metavar="NAME|FILE", help="field preset of the sim backend")
     p.add_argument("--speed", type=float, default=None, metavar="M/S", help="forward speed of the sim backend")
-    p.add_argument("--seed", type=int, default=None, help="sim backend: repeat a field (default fresh, logged)")
+    p.add_argument("--seed", type=seed_number, default=None, help="sim backend: repeat a field (default fresh, logged)")
     p.add_argument("--fast", action="store_true", help="sim: run faster than real time (virtual clock)")
     p.add_argument("--replay", default=None, metavar="LOG", help="replay backend: the run log to feed back")
     p.add_argument("--realtime", default="default", metavar="NAME|FILE", help="realtime preset (loop, safety, bus)")

@@ -13,7 +13,7 @@ from ..errors import ConfigError
 from ..machine import load_machine
 from ..plant.field import load_field
 from ..sensors.comparison import compare_sensors, has_stubble
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, figure_file, progress, seed_number
 
 DEFAULT_SURFACES = ("asphalt", "soil-road", "field-a")
 #: what the paper reports (system.md 2.4): stubble line, and the clean lines' upper figure
@@ -27,12 +27,12 @@ def register(sub) -> None:
                    help="field presets or TOML files (default: asphalt soil-road field-a)")
     p.add_argument("--lines", type=int, default=5, metavar="N",
                    help="clean lines per surface (default 5, as in the paper); a stubble line is added on fields with stubble")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the fields and sensor noise (default 0)")
+    p.add_argument("--seed", type=seed_number, default=0, help="random seed of the fields and sensor noise (default 0)")
     p.add_argument("--speed", type=float, default=0.5, metavar="M_S",
                    help="forward speed, m/s (default 0.5, the paper's survey speed)")
     p.add_argument("--length", type=float, default=30.0, metavar="M", help="length of each line, m (default 30)")
     p.add_argument("--rate", type=float, default=300.0, metavar="HZ", help="simulation rate, Hz (default 300)")
-    p.add_argument("--plot", metavar="PNG", help="also draw both sensors' frame heights along one clean and the stubble line")
+    p.add_argument("--plot", type=figure_file, metavar="PNG", help="also draw both sensors' frame heights along one clean and the stubble line")
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)

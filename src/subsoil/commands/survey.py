@@ -10,7 +10,7 @@ from ..compaction.settings import load_mapping_settings
 from ..compaction.study import CASES, run_study, summarise
 from ..compaction.survey import line_positions, load_survey_settings
 from ..errors import DataError
-from ._common import add_json, emit, progress
+from ._common import add_json, emit, progress, seed_number
 from .map import load_model_arg
 
 
@@ -21,7 +21,7 @@ def register(sub) -> None:
                         "a PIDF designed on the preset's hitch model)")
     p.add_argument("--lines", type=int, default=None, metavar="N", help="survey lines (default 10)")
     p.add_argument("--spacing", type=float, default=None, metavar="M", help="line spacing in metres (default 6)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="random seed of fields and noise (default 0)")
+    p.add_argument("--seed", type=seed_number, default=0, metavar="S", help="random seed of fields and noise (default 0)")
     p.add_argument("--fields", type=int, default=1, metavar="K", help="random fields to survey (default 1)")
     p.add_argument("--out", default="survey-out", metavar="DIR", help="output directory (default survey-out)")
     p.add_argument("--compare", action="store_true",

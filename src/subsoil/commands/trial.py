@@ -6,7 +6,7 @@ import math
 
 from ..errors import DataError
 from ..sim.metrics import METRIC_NAMES
-from ._common import add_json, add_preset, emit, progress
+from ._common import add_json, add_preset, emit, figure_file, progress, seed_number
 from ._controllers import add_controller, add_plant, controller_from_arg
 
 
@@ -19,8 +19,8 @@ def register(sub) -> None:
     add_plant(p)
     p.add_argument("--sensor", choices=("wheel", "ultrasonic"), default="wheel", help="depth sensor the controller uses")
     p.add_argument("--runs", type=int, default=None, metavar="N", help="random fields (default 20)")
-    p.add_argument("--seed", type=int, default=None, metavar="S", help="repeat a run (default: fresh, printed)")
-    p.add_argument("--plot", metavar="FILE.png", help="figure of one pass with the band split")
+    p.add_argument("--seed", type=seed_number, default=None, metavar="S", help="repeat a run (default: fresh, printed)")
+    p.add_argument("--plot", type=figure_file, metavar="FILE.png", help="figure of one pass with the band split")
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)

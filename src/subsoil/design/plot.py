@@ -89,5 +89,6 @@ def plot_design(obj: dict, path: str | Path) -> None:
     ax_st.legend(fontsize=8)
     ax_st.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from ..report.figures import save  # noqa: PLC0415 (the one figure writer: checks the file name)
+
+    save(fig, path, dpi=110, bbox_inches=None)

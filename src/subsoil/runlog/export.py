@@ -30,6 +30,7 @@ def export_log(log: str | Path, out: str | Path, fmt: str) -> dict:
     if fmt not in FORMATS:
         raise DataError(f"export format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     out = Path(out)
+    _refuse_overwriting_a_log(Path(log), out)
     with RunLogReader(log) as reader:
         cycles = reader.cycles()
         meta = reader.meta
@@ -43,6 +44,19 @@ def export_log(log: str | Path, out: str | Path, fmt: str) -> dict:
         summary.update(_write_gpkg(out, cycles, nmea))
     summary["columns"] = list(cycles) + (["lat_deg", "lon_deg"] if fmt == "gpkg" else [])
     return summary
+
+
+def _refuse_overwriting_a_log(log: Path, out: Path) -> None:
+    # an export is a copy; the run log is the recording, so writing over one would lose the run
+    if out.exists() and log.exists() and out.samefile(log):
+        raise DataError(f"{out}: --out is the run log being exported; choose another file name")
+    if out.is_file():
+        try:
+            with RunLogReader(out):
+                pass
+        except DataError:
+            return  # not a run log: an earlier export, free to replace
+        raise DataError(f"{out}: is a subsoil run log (refusing to overwrite it with an export)")
 
 
 def _write_csv(out: Path, cycles: dict[str, np.ndarray]) -> None:

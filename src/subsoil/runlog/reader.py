@@ -25,6 +25,8 @@ class RunLogReader:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        if self.path.is_dir():
+            raise DataError(f"{self.path}: is a directory, expected a run log file")
         if not self.path.is_file():
             raise DataError(f"{self.path}: no such run log")
         try:

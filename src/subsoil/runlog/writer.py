@@ -62,6 +62,8 @@ class RunLogWriter:
         if not 0 < interval <= MAX_COMMIT_INTERVAL_S:
             raise DataError(f"run log commit interval must be in (0, {MAX_COMMIT_INTERVAL_S:g}] s, got {interval:g}")
         self.commit_interval_s = interval
+        if self.path.is_dir():
+            raise DataError(f"{self.path}: is a directory, expected a run log file name")
         if self.path.exists():
             raise DataError(f"{self.path}: run log already exists (refusing to overwrite)")
         meta = dict(meta or {})
@@ -80,8 +82,12 @@ class RunLogWriter:
             "metadata": metadata_json,
         }
         # isolation_level=None: transactions are explicit (BEGIN ... COMMIT) so batching is ours
-        self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
-        self._db.execute("PRAGMA journal_mode=WAL")
+        try:
+            self._db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False)
+            self._db.execute("PRAGMA journal_mode=WAL")
+        except sqlite3.Error as exc:  # a missing or unwritable folder: sqlite only says "unable to open"
+            raise DataError(f"{self.path}: cannot create the run log ({exc}; does the folder exist and "
+                            f"is it writable?)") from None
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.executescript(SCHEMA_SQL)
         self._db.execute("BEGIN")

@@ -1,0 +1,42 @@
+"""``subsoil log``: bad input is one line and exit 2, and an export never writes over a run log."""
+
+import pytest
+
+from subsoil.cli import main
+from subsoil.runlog import RunLogWriter
+
+
+@pytest.fixture()
+def run_log(tmp_path):
+    path = tmp_path / "run.sqlite"
+    with RunLogWriter(path, meta={"machine_preset": "nh8160-subsoiler"}, commit_interval_s=0.2) as log:
+        for k in range(30):
+            log.cycle(t_s=k / 30, mode="auto", depth_measured_m=0.15, command_v=5.0)
+    return path
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["show", "{dir}"], "{dir}: is a directory, expected a run log file"),
+    (["show", "{dir}/none.sqlite"], "{dir}/none.sqlite: no such run log"),
+    (["export", "{log}", "--format", "csv", "--out", "{log}"],
+     "{log}: --out is the run log being exported; choose another file name"),
+    (["export", "{log}", "--format", "parquet", "--out", "{other}"],
+     "{other}: is a subsoil run log (refusing to overwrite it with an export)"),
+    (["export", "{log}", "--format", "csv", "--out", "{dir}"], "{dir}: Is a directory"),
+])
+def test_bad_input(capsys, tmp_path, run_log, argv, message):
+    other = tmp_path / "other.sqlite"
+    other.write_bytes(run_log.read_bytes())
+    names = {"dir": tmp_path, "log": run_log, "other": other}
+    before = run_log.read_bytes(), other.read_bytes()
+    assert main(["log", *(a.format(**names) for a in argv)]) == 2
+    assert capsys.readouterr().err.strip() == "subsoil log: error: " + message.format(**names)
+    assert (run_log.read_bytes(), other.read_bytes()) == before  # nothing recorded is lost
+
+
+def test_export_may_replace_an_earlier_export(capsys, tmp_path, run_log):
+    out = tmp_path / "run.csv"
+    for _ in range(2):
+        assert main(["log", "export", str(run_log), "--format", "csv", "--out", str(out)]) == 0
+    assert "30 cycles" in capsys.readouterr().out
+    assert len(out.read_text().splitlines()) == 31

@@ -7,35 +7,66 @@ limit, as a NonlinearIOSystem) in series with the linear tractor, a P controller
 (python-control has no wheel or ultrasonic sensor), driven by the same tyre inputs on the same time
 grid; it therefore does less work per step than subsoil's loop.
 
-Run: ``.venv/bin/python benchmarks/sim_throughput.py`` (about a minute).
+The subsoil figures are given for the whole pass (drawing the fields and the soil included) and
+for the stepping alone (the pass minus building the twin with the same arguments), in wall-clock and
+in CPU time of this process: on a shared machine the CPU time is what one core delivers. BLAS runs
+on one thread (``OPENBLAS_NUM_THREADS=1`` unless set), so "one core" is what is measured.
+
+Run: ``.venv/bin/python benchmarks/sim_throughput.py`` (about half a minute);
+``--profile`` prints a cProfile of the batch-of-100 pass (by own time) instead.
 """
 
 from __future__ import annotations
 
-import time
+import os
 
-import control
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from subsoil.commands._controllers import controller_from_arg
-from subsoil.machine import load_machine
-from subsoil.plant.field import load_field
-from subsoil.plant.tractor import COMBINED_INPUTS
-from subsoil.sim.closed_loop import run_pass
-from subsoil.sim.settings import load_sim_settings
-from subsoil.sim.twin import Twin
+import argparse  # noqa: E402
+import cProfile  # noqa: E402
+import pstats  # noqa: E402
+import time  # noqa: E402
+
+import control  # noqa: E402
+import numpy as np  # noqa: E402
+
+from subsoil.commands._controllers import controller_from_arg  # noqa: E402
+from subsoil.machine import load_machine  # noqa: E402
+from subsoil.plant.field import load_field  # noqa: E402
+from subsoil.plant.tractor import COMBINED_INPUTS  # noqa: E402
+from subsoil.sim.closed_loop import run_pass  # noqa: E402
+from subsoil.sim.settings import load_sim_settings  # noqa: E402
+from subsoil.sim.twin import Twin  # noqa: E402
 
 SPEED, LENGTH = 0.5, 20.0  # m/s, m: 40 s of driving, 12 000 plant steps per field
 
 
-def subsoil_rate(batch: int) -> tuple[float, float]:
+def _setup():
     machine, field, settings = load_machine(), load_field("field-a"), load_sim_settings()
     ctrl, _ = controller_from_arg("p", machine, settings)
-    t0 = time.perf_counter()
-    res = run_pass(machine, field, ctrl, speed_m_s=SPEED, length_m=LENGTH, batch=batch, seed=1)
-    elapsed = time.perf_counter() - t0
-    steps = (len(res.t_s) - 1) * settings.steps_per_control * batch
-    return steps / elapsed, elapsed
+    return machine, field, settings, ctrl
+
+
+def _pass(machine, field, settings, ctrl, batch: int):
+    return run_pass(machine, field, ctrl, speed_m_s=SPEED, length_m=LENGTH, batch=batch, seed=1, settings=settings)
+
+
+def subsoil_rate(batch: int) -> dict[str, float]:
+    """Plant steps per second of the whole pass and of the stepping alone (wall and CPU), best of 2."""
+    machine, field, settings, ctrl = _setup()
+    best = None
+    for _ in range(2):
+        w0, c0 = time.perf_counter(), time.process_time()
+        res = _pass(machine, field, settings, ctrl, batch)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        w0, c0 = time.perf_counter(), time.process_time()
+        Twin(machine, field, speed_m_s=SPEED, length_m=LENGTH, batch=batch, seed=1, settings=settings)
+        setup_wall, setup_cpu = time.perf_counter() - w0, time.process_time() - c0
+        steps = (len(res.t_s) - 1) * settings.steps_per_control * batch
+        out = {"wall": wall, "cpu": cpu, "setup_cpu": setup_cpu, "pass": steps / wall, "pass_cpu": steps / cpu,
+               "step": steps / max(wall - setup_wall, 1e-9), "step_cpu": steps / max(cpu - setup_cpu, 1e-9)}
+        best = out if best is None or out["cpu"] < best["cpu"] else best
+    return best
 
 
 def python_control_rate() -> tuple[float, float]:
@@ -82,15 +113,28 @@ def python_control_rate() -> tuple[float, float]:
 
 
 def main() -> None:
-    one, t1 = subsoil_rate(1)
-    many, t100 = subsoil_rate(100)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", action="store_true", help="cProfile the batch-of-100 pass instead")
+    if ap.parse_args().profile:
+        args = _setup()
+        _pass(*args, 1)  # imports and caches out of the way
+        prof = cProfile.Profile()
+        prof.runcall(_pass, *args, 100)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+        return
+    one = subsoil_rate(1)
+    many = subsoil_rate(100)
     pc, tpc = python_control_rate()
-    print(f"subsoil, one pass:        {one:12.0f} plant steps/s  ({t1:.1f} s)")
-    print(f"subsoil, batch of 100:    {many:12.0f} plant steps/s  ({t100:.1f} s)")
-    print(f"python-control loop:      {pc:12.0f} plant steps/s  ({tpc:.1f} s)")
-    print(f"ratio batch / python-control: {many / pc:.0f}x; one pass / python-control: {one / pc:.0f}x")
-    print(f"target: batch >= 1e6 steps/s: {'met' if many >= 1e6 else 'NOT met'}; "
-          f">= 100x python-control: {'met' if many >= 100 * pc else 'NOT met'}")
+    for name, r in (("one pass", one), ("batch of 100", many)):
+        print(f"subsoil, {name + ':':14s} whole pass {r['pass']:10.0f} plant steps/s wall, {r['pass_cpu']:10.0f} CPU "
+              f"({r['wall']:.1f} s wall, {r['cpu']:.1f} s CPU of which {r['setup_cpu']:.1f} s drawing the fields)")
+        print(f"{'':24s} stepping   {r['step']:10.0f} plant steps/s wall, {r['step_cpu']:10.0f} CPU")
+    print(f"python-control loop:     {pc:12.0f} plant steps/s  ({tpc:.1f} s)")
+    print(f"ratio batch / python-control: whole pass {many['pass'] / pc:.0f}x, stepping {many['step'] / pc:.0f}x; "
+          f"one pass / python-control: {one['pass'] / pc:.0f}x")
+    for label, rate in (("whole pass", many["pass"]), ("stepping", many["step"])):
+        print(f"target ({label}, wall): batch >= 1e6 steps/s: {'met' if rate >= 1e6 else 'NOT met'}; "
+              f">= 100x python-control: {'met' if rate >= 100 * pc else 'NOT met'}")
 
 
 if __name__ == "__main__":

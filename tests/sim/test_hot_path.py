@@ -161,3 +161,18 @@ def test_sensor_runs_equal_single_steps(kind, per_field_streams):
     np.testing.assert_array_equal(run_rng.standard_normal((batch,)), one_rng.standard_normal((batch,)))
     if kind == "wheel":
         assert airborne, "the case must let a wheel leave the ground"
+
+
+def test_driving_off_the_surface_raises_before_anything_moves():
+    from subsoil.errors import ModelError
+
+    tw = Twin(load_machine(), load_field("field-a"), speed_m_s=2.0, length_m=2.0, batch=2, seed=1)
+    with pytest.raises(ModelError, match="x outside the field surface"):
+        for _ in range(2000):
+            k, state, wheel = tw.k, tw.state.copy(), tw._wheel_state.copy()
+            tw.advance(5.0, 1 / 30)
+    assert tw.k == k
+    np.testing.assert_array_equal(tw.state, state)
+    np.testing.assert_array_equal(tw._wheel_state, wheel)
+    # the sensors ahead of the tine leave the surface first (it ends lead_m past the pass)
+    assert tw.x_tine < tw.surface.x[-1]

@@ -269,6 +269,16 @@ class Twin:
             return np.zeros(self.batch)
         return vertical_force_n(draught, self.field.soil)
 
+    def _check_sensed(self, end: int) -> None:
+        """Raise ModelError (as sampling off the surface does) unless the sensors are on the surface at
+        the window rows before ``end``."""
+        if end > self._sensed_len:
+            x = self.speed * ((self._win0 + self._sensed_len) * self.dt)
+            for name, track in (("wheel", self._wheel_ground), ("ultrasonic", self._us_ground)):
+                layer = track.ground if name == "wheel" else track.target
+                self.surface.sample_rows(layer, np.full(self.batch, x + self._ahead[name]))  # raises
+            raise ModelError(f"the sensors leave the field surface at x = {x:.3f} m")
+
     def _sense(self, j0: int, states: np.ndarray) -> None:
         """Step both sensors over the steps whose machine states (after the step) are ``states``
         (m, batch, nstates); ``j0`` is the window row of the first.
@@ -276,13 +286,7 @@ class Twin:
         The ultrasonic's refreshes draw noise from the same per-field streams as the LVDT, so the
         steps are taken in runs that end at a refresh: the draws come in the order of one step at a time.
         """
-        if j0 + states.shape[0] > self._sensed_len:
-            bad = self._win0 + self._sensed_len
-            x = self.speed * (bad * self.dt)
-            for name, track in (("wheel", self._wheel_ground), ("ultrasonic", self._us_ground)):
-                layer = track.ground if name == "wheel" else track.target
-                self.surface.sample_rows(layer, np.full(self.batch, x + self._ahead[name]))  # raises
-            raise ModelError(f"the sensors leave the field surface at x = {x:.3f} m")
+        self._check_sensed(j0 + states.shape[0])
         frame_w = self._frame_height("wheel", states)
         frame_u = self._frame_height("ultrasonic", states)
         dt, m, done = self.dt, states.shape[0], 0
@@ -311,6 +315,7 @@ class Twin:
         if self.k + steps >= self._win0 + self._win_len:  # the window must hold steps k .. k + steps
             self._fill(self.k, max(_CHUNK, steps + 1))
         j0 = self.k - self._win0
+        self._check_sensed(j0 + 1 + steps)  # before anything moves
         tyre = self._tyre_term[j0:j0 + steps]
         # u Gamma = tyre part (field) + soil force part (held) + valve part (held unless dead band)
         g = self._gam_t

@@ -112,3 +112,28 @@ def test_bad_input_exits_2_with_one_line(capsys, tmp_path, data_csv):
     assert _bad(capsys, [str(path), "--period", str(N), "--order", "3,2"]) == (
         f"{P}improper model: numerator order 3 above denominator order 2")
     assert _bad(capsys, [str(path), "--period", str(N), "--fs", "50"]) == f"{P}time column says 30 Hz, but --fs is 50 Hz"
+    assert _bad(capsys, [str(path), "--period", str(N), "--fs", "nan"]) == f"{P}--fs must be a positive sample rate in Hz, got nan"
+    assert _bad(capsys, [str(path), "--period", str(100 * N)]) == (
+        f"{P}need at least 2 periods of {100 * N} samples after discarding 1, got 0")
+    semi = write("semi.csv", [r.replace(",", ";") for r in rows])
+    assert _bad(capsys, [semi, "--period", str(N)]) == (
+        f"{P}{semi}: columns are separated by ';'; subsoil reads comma-separated CSV with decimal points (header t,u,y)")
+    assert _bad(capsys, [str(tmp_path), "--period", str(N)]) == f"{P}{tmp_path}: is a directory, expected a data file"
+    binary = tmp_path / "binary.csv"
+    binary.write_bytes(b"t,u,y\n\xff\xfe\x00\x81\n")
+    assert _bad(capsys, [str(binary), "--period", str(N)]) == f"{P}{binary}: not UTF-8 text (expected a CSV data file)"
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    assert _bad(capsys, [str(empty), "--period", str(N)]) == f"{P}{empty}: empty file, expected a header naming t,u,y"
+
+
+def test_csv_with_a_byte_order_mark_reads_like_one_without(capsys, tmp_path, data_csv):
+    path, _ = data_csv
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())  # Excel's "CSV UTF-8"
+    outs = []
+    for f in (path, bom):
+        assert main(["identify", str(f), "--period", str(N), "--cost", "nls", "--json"]) == 0
+        obj = json.loads(capsys.readouterr().out)
+        outs.append((obj["num"], obj["den"], obj["poles"]))
+    assert outs[0] == outs[1]

@@ -69,12 +69,35 @@ def test_csv_log_with_bad_rows_is_mapped_with_a_warning(capsys, tmp_path):
     (None, "no such log file"),
     (b"\x00\x01\x02binary", "neither a subsoil run log nor a CSV log"),
     (b"x,y\n1,2\n", "CSV log lacks column 't_s' (needs t_s, lat_deg, lon_deg, depth_m, draught_n, moisture_pct)"),
+    (b"", "empty file, expected a header naming t_s,lat_deg,lon_deg,depth_m,draught_n,moisture_pct"),
+    (b"t_s;lat_deg;lon_deg;depth_m;draught_n;moisture_pct\n0;50,8;4,6;0,15;3000;15\n",
+     "columns are separated by ';'; subsoil reads comma-separated CSV with decimal points "
+     "(header t_s,lat_deg,lon_deg,depth_m,draught_n,moisture_pct)"),
+    (b"t_s,lat_deg\n\xe9\xff,1\n", "not UTF-8 text (expected a CSV log file)"),
 ])
 def test_unreadable(capsys, tmp_path, content, message):
     p = tmp_path / "log.bin"
     if content is not None:
         p.write_bytes(content)
     assert main(["map", str(p), "--out", str(tmp_path / "m")]) == 2
+    assert capsys.readouterr().err.strip() == f"subsoil map: error: {p}: {message}"
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "is a directory, expected a cores file"),
+    (b"lat_deg,lon_deg,bulk_density_mg_m3\n", "cores CSV has a header but no cores"),
+    (b"lat_deg,lon_deg,bulk_density_mg_m3\n50.86,4.68,nan\n", "line 2: 'bulk_density_mg_m3' is not a finite number"),
+    (b"lat_deg,lon_deg,bulk_density_mg_m3\n50.86,4.68\n", "line 2 is not three numbers lat_deg,lon_deg,bulk_density_mg_m3"),
+    (b"lat_deg;lon_deg;bulk_density_mg_m3\n50,86;4,68;1,5\n", "columns are separated by ';'; subsoil reads "
+     "comma-separated CSV with decimal points (header lat_deg,lon_deg,bulk_density_mg_m3)"),
+])
+def test_bad_cores(capsys, log_path, tmp_path, content, message):
+    p = tmp_path / "cores.csv"
+    if content is None:
+        p.mkdir()
+    else:
+        p.write_bytes(content)
+    assert main(["map", str(log_path), "--out", str(tmp_path / "m"), "--cores", str(p)]) == 2
     assert capsys.readouterr().err.strip() == f"subsoil map: error: {p}: {message}"
 
 

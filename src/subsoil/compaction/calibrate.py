@@ -120,23 +120,23 @@ CORES_COLUMNS = ("lat_deg", "lon_deg", "bulk_density_mg_m3")
 
 def read_cores(path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Latitude, longitude [deg] and dry bulk density [Mg m^-3] of core samples from a CSV file."""
-    import csv  # noqa: PLC0415
-    from pathlib import Path  # noqa: PLC0415
+    from ..csvtable import read_table  # noqa: PLC0415
 
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such cores file")
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not a text CSV file") from None
-    if not rows or any(c not in rows[0] for c in CORES_COLUMNS):
+    header, rows = read_table(path, what="cores", columns=CORES_COLUMNS)
+    if any(c not in header for c in CORES_COLUMNS):
         raise DataError(f"{path}: cores CSV needs columns {', '.join(CORES_COLUMNS)}")
-    try:
-        data = np.array([[float(r[c]) for c in CORES_COLUMNS] for r in rows])
-    except (TypeError, ValueError):
-        raise DataError(f"{path}: cores CSV has a value that is not a number") from None
+    if not rows:
+        raise DataError(f"{path}: cores CSV has a header but no cores")
+    idx = [header.index(c) for c in CORES_COLUMNS]
+    data = np.empty((len(rows), len(idx)))
+    for k, (lineno, row) in enumerate(rows):
+        try:
+            data[k] = [float(row[i]) for i in idx]
+        except (IndexError, ValueError):
+            raise DataError(f"{path}: line {lineno} is not three numbers {','.join(CORES_COLUMNS)}") from None
+        bad = [c for c, v in zip(CORES_COLUMNS, data[k]) if not np.isfinite(v)]
+        if bad:
+            raise DataError(f"{path}: line {lineno}: '{bad[0]}' is not a finite number")
     return data[:, 0], data[:, 1], data[:, 2]
 
 

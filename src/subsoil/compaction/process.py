@@ -20,7 +20,6 @@ go into :attr:`Samples.counts` and one warning line (:meth:`Samples.warning`).
 
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from pyproj import CRS
 
+from ..csvtable import existing_file, read_table
 from ..errors import DataError
 from .clean import gate_mask, thin_windows, trim_mask, window_means
 from .georef import from_utm, place_tine
@@ -70,13 +70,8 @@ def _fixes_from_rows(t, lat, lon, quality, hdop) -> GnssFixes:
 
 
 def _read_csv(path: Path) -> CompactionLog:
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            reader = csv.reader(fh)
-            header = [h.strip() for h in next(reader, [])]
-            rows = list(reader)
-    except UnicodeDecodeError:
-        raise DataError(f"{path}: not a text CSV log") from None
+    header, lines = read_table(path, what="log", columns=CSV_REQUIRED)
+    rows = [row for _, row in lines]
     missing = [c for c in CSV_REQUIRED if c not in header]
     if missing:
         raise DataError(f"{path}: CSV log lacks column '{missing[0]}' (needs {', '.join(CSV_REQUIRED)})")
@@ -151,9 +146,7 @@ def sinkage_offset(log: CompactionLog) -> tuple[float, int]:
 
 def read_log(path: str | Path) -> CompactionLog:
     """Read a subsoil run log (SQLite) or a CSV log; unreadable files raise :class:`DataError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such log file")
+    path = existing_file(path, "log")
     with path.open("rb") as fh:
         head = fh.read(16)
     if head == _SQLITE_MAGIC:

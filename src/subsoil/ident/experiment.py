@@ -17,7 +17,6 @@ Files. CSV with header ``t,u,y`` (s, V, m) or MATLAB ``.mat`` with variables ``t
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -27,6 +26,7 @@ import control
 import numpy as np
 
 from ..config import build, param, read_preset
+from ..csvtable import existing_file, read_table
 from ..errors import ConfigError, DataError, SpecError
 from ..lti import siso_tf
 from ..plant.tractor import combined_state_space
@@ -268,24 +268,17 @@ _COLUMNS = ("t", "u", "y")
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    with path.open(newline="") as fh:
-        reader = csv.reader(fh)
+    header, lines = read_table(path, what="data", columns=_COLUMNS)
+    missing = [c for c in _COLUMNS if c not in header]
+    if missing:
+        raise DataError(f"{path}: missing column '{missing[0]}' (header must name t,u,y)")
+    idx = [header.index(c) for c in _COLUMNS]
+    rows = []
+    for lineno, row in lines:
         try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise DataError(f"{path}: empty file, expected a header 't,u,y'") from None
-        missing = [c for c in _COLUMNS if c not in header]
-        if missing:
-            raise DataError(f"{path}: missing column '{missing[0]}' (header must name t,u,y)")
-        idx = [header.index(c) for c in _COLUMNS]
-        rows = []
-        for lineno, row in enumerate(reader, start=2):
-            if not row or all(not c.strip() for c in row):
-                continue
-            try:
-                rows.append([float(row[i]) for i in idx])
-            except (ValueError, IndexError):
-                raise DataError(f"{path}: line {lineno} is not three numbers t,u,y") from None
+            rows.append([float(row[i]) for i in idx])
+        except (ValueError, IndexError):
+            raise DataError(f"{path}: line {lineno} is not three numbers t,u,y") from None
     data = np.array(rows, float).reshape(-1, 3)
     return {c: data[:, i] for i, c in enumerate(_COLUMNS)}
 
@@ -311,9 +304,7 @@ def _read_mat(path: Path) -> dict[str, np.ndarray]:
 
 def read_measurement(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(t, u, y)`` from a CSV (header ``t,u,y``) or ``.mat`` file; checked by :func:`prepare` later."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"{path}: no such data file")
+    path = existing_file(path, "data")
     data = _read_mat(path) if path.suffix.lower() == ".mat" else _read_csv(path)
     return data["t"], data["u"], data["y"]
 
@@ -350,6 +341,8 @@ def prepare(t, u, y, period: int, *, discard: int = 1, fs: float | None = None,
         raise DataError(f"--period must be at least 2 samples, got {period}")
     if discard < 0:
         raise DataError(f"--discard must be >= 0 periods, got {discard}")
+    if fs is not None and not (math.isfinite(fs) and fs > 0):
+        raise DataError(f"--fs must be a positive sample rate in Hz, got {fs:g}")
     if t.size < 2:
         raise DataError(f"need at least 2 periods of {period} samples, got {t.size} samples")
     dt = np.diff(t)
@@ -364,7 +357,7 @@ def prepare(t, u, y, period: int, *, discard: int = 1, fs: float | None = None,
     whole = t.size // period
     if whole - discard < 2:
         raise DataError(f"need at least 2 periods of {period} samples after discarding {discard}, "
-                        f"got {t.size / period - discard:.3g}")
+                        f"got {max(whole - discard, 0)}")
     n = whole * period
     frames = u[discard * period: n].reshape(-1, period)
     frames = frames - frames.mean(axis=1, keepdims=True)

@@ -33,7 +33,6 @@ import numpy as np  # noqa: E402
 from subsoil.commands._controllers import controller_from_arg  # noqa: E402
 from subsoil.machine import load_machine  # noqa: E402
 from subsoil.plant.field import load_field  # noqa: E402
-from subsoil.plant.tractor import COMBINED_INPUTS  # noqa: E402
 from subsoil.sim.closed_loop import run_pass  # noqa: E402
 from subsoil.sim.settings import load_sim_settings  # noqa: E402
 from subsoil.sim.twin import Twin  # noqa: E402

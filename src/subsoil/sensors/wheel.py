@@ -332,22 +332,29 @@ class WheelSensor:
         inv_dt = 1.0 / dt
         # the pivot's speed over each step (the damper's reference)
         frame_v = np.concatenate([frame_y[:1] - y_f_prev, frame_y[1:] - frame_y[:-1]]) * inv_dt
-        done = 0
-        if m > 1 and was_on.all() and not np.isnan(y).any():
-            # Rolling on: while every wheel stays on the ground its path is the ground itself, so the
-            # steps are computed at once and checked; the loop below takes over from the first step
-            # where a wheel would lift off or hang on its stop (same arithmetic, same numbers).
-            done, v_ground = self._on_ground_steps(y, v, ground, frame_y, frame_v, dt, inv_dt)
-            if done:
-                y, v = ground[done - 1], v_ground[done - 1]
-        for j in range(done, m):
+        # Rolling on: while every wheel stays on the ground its path is the ground itself, so those
+        # steps are computed at once and checked (_on_ground_steps); a step where a wheel would lift
+        # off, fly or hang on its stop is taken on its own (_free_step), and once every wheel is on the
+        # ground again the rest is tried at once again. Same arithmetic either way, same numbers.
+        j = 0
+        rolling = was_on.all() and not np.isnan(y).any()
+        while j < m:
+            if rolling and m - j > 1:
+                done, v_ground = self._on_ground_steps(y, v, ground[j:], frame_y[j:], frame_v[j:], dt, inv_dt)
+                if done:
+                    y, v = ground[j + done - 1], v_ground[done - 1]
+                    j += done
+                    if j == m:
+                        break
             y, v, was_on = self._free_step(state if j == 0 else None, y, v, was_on, ground[j], frame_y[j],
                                            frame_v[j], dt, inv_dt)
+            j += 1
+            rolling = was_on.all()
         new = np.empty_like(state)
         new[:, _Y] = y
         new[:, _V] = v
         new[:, _YF] = frame_y[-1]
-        new[:, _CONTACT] = was_on if done < m else True
+        new[:, _CONTACT] = was_on
         new[:, _H0] = state[:, _H0]
         noise = None
         if rng is not None and self.params.lvdt_noise > 0:

@@ -176,3 +176,14 @@ def test_driving_off_the_surface_raises_before_anything_moves():
     np.testing.assert_array_equal(tw._wheel_state, wheel)
     # the sensors ahead of the tine leave the surface first (it ends lead_m past the pass)
     assert tw.x_tine < tw.surface.x[-1]
+
+
+def test_looking_ahead_at_the_field_does_not_disturb_the_pass():
+    machine, field = load_machine(), load_field("field-a")
+    kw = dict(speed_m_s=0.5, length_m=6.0, batch=2, seed=4)
+    quiet, curious = Twin(machine, field, **kw), Twin(machine, field, **kw)
+    for i in range(40):
+        curious.field_inputs(curious.k + 700 if i % 2 else max(curious.k - 300, 0))  # move its sampling window
+        looked, plain = curious.advance(5.5, 1 / 30), quiet.advance(5.5, 1 / 30)
+        np.testing.assert_array_equal(looked.depth_true_m, plain.depth_true_m)
+        np.testing.assert_array_equal(looked.lvdt_v, plain.lvdt_v)

@@ -19,6 +19,16 @@ rises by ``z - (l_t - a) theta + alpha``.
 
 Every field of the batch has its own random stream (:mod:`subsoil.sim.rng`), so a batch gives the
 numbers its fields give one by one.
+
+Stepping (the hot path, :meth:`Twin.advance`). Per plant step the work is the same as written out
+above, but what does not change within a call is computed once: the command and the soil force are
+held, so (without dead band) the valve and soil-force part of ``u Gamma`` is one array per call; the
+tyre part depends only on the field and is computed for a window of steps at a time, with the ground
+under the sensors. The loop then only does ``x Phi + term``, the flow limit, and (after the call, and
+only if a hitch reached an end stop) a redo with the end-stop rule. The sensors are stepped after the
+machine, over the whole call, in runs that end at the ultrasonic's refreshes so the noise is drawn in
+the order of one step at a time. The numbers are those of the per-step formulation to floating-point
+reassociation (``tests/sim/test_hot_path.py``).
 """
 
 from __future__ import annotations
@@ -202,7 +212,7 @@ class Twin:
         (``_tyre_term``, (length, batch, nstates)), and the ground under the wheel and the echo target
         under the beam at the positions the sensors have after each step (``_wheel_ground_m``,
         ``_beam_target_m``, (length, batch)); ``_sensed_len`` is how many of those steps lie on the
-        surface (sensor positions off it raise ModelError only when the twin gets there).
+        surface (a call that would take the sensors off it raises ModelError before it starts).
         """
         ks = np.arange(k0, k0 + length)
         x = self.speed * self.dt * ks
@@ -312,7 +322,7 @@ class Twin:
         v = np.broadcast_to(np.asarray(command_v, float), (self.batch,))
         hitch = self._hitch
         v0 = self.machine.hitch.v_nominal
-        if self.k + steps >= self._win0 + self._win_len:  # the window must hold steps k .. k + steps
+        if not self._win0 <= self.k <= self.k + steps < self._win0 + self._win_len:  # need steps k .. k + steps
             self._fill(self.k, max(_CHUNK, steps + 1))
         j0 = self.k - self._win0
         self._check_sensed(j0 + 1 + steps)  # before anything moves

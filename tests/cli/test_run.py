@@ -94,6 +94,8 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
     (["run", "--backend", "isobus", "--interface", "socketcan"],
      "subsoil run: error: a real tractor needs a sensor source (LVDT ADC) for the isobus backend, "
      "which subsoil does not drive yet; use --interface virtual"),
+    (["run", "--fast", "--setpoint", "5"], "subsoil run: error: --setpoint 5 m must be shallower than the safety "
+     "limit depth_max 0.6 m (realtime preset), which takes deeper readings for a sensor fault"),
     (["run", "--fast", "--seed", "-1"], "subsoil run: error: argument --seed: must be between 0 and 4294967295, got -1"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, argv, message):

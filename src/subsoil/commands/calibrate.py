@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from ._common import add_json, add_preset, emit, progress, seed_number
 
 
@@ -17,6 +19,17 @@ def register(sub) -> None:
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)
+
+
+def _check_out(out: Path) -> None:
+    from ..errors import DataError  # noqa: PLC0415
+
+    if out.is_dir():
+        raise DataError(f"{out}: is a directory, expected a field preset file name (.toml)")
+    if not out.parent.is_dir():
+        raise DataError(f"{out}: {out.parent} is not an existing folder")
+    if out.suffix.lower() != ".toml":
+        raise DataError(f"{out}: a field preset is a .toml file")
 
 
 def run(args) -> int:
@@ -35,10 +48,13 @@ def run(args) -> int:
         raise DataError(f"unknown trial {args.trial!r} (available: {', '.join(trials)})")
     if args.runs < 1 or args.max_evaluations < 1:
         raise DataError("--runs and --max-evaluations must be at least 1")
+    if args.out:
+        _check_out(Path(args.out))  # before the fit, which takes minutes
     trial = trials[args.trial]
+    machine, field = load_machine(args.preset), load_field(trial.field)
     seed = fresh_seed() if args.seed is None else args.seed
     progress(args, f"calibrating {trial.field} on {', '.join(trial.calibration_targets())} (seed {seed})")
-    fit = calibrate_surface(load_machine(args.preset), load_field(trial.field), trial, runs=args.runs, seed=seed,
+    fit = calibrate_surface(machine, field, trial, runs=args.runs, seed=seed,
                             max_evaluations=args.max_evaluations, progress=lambda m: progress(args, m))
     target = None
     if args.write or args.out:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, DataError
+from ..errors import ConfigError, DataError, SpecError
 from ._common import add_json, add_preset, emit, progress, seed_number
 
 BACKENDS = ("sim", "isobus", "replay")
@@ -144,6 +144,10 @@ def _run(args, stack: contextlib.ExitStack) -> int:
                               (args.setpoint, "setpoint", "m"), (args.speed, "speed", "m/s")):
         _check_number(value, name, unit)
     rt = load_realtime(args.realtime)
+    if args.setpoint is not None and args.setpoint >= rt.safety.depth_max:
+        # the supervisor would call every reading at that depth a sensor fault (and the twin diverges)
+        raise SpecError(f"--setpoint {args.setpoint:g} m must be shallower than the safety limit depth_max "
+                        f"{rt.safety.depth_max:g} m (realtime preset), which takes deeper readings for a sensor fault")
     machine = load_machine(args.preset)
     meta_extra: dict = {"backend": args.backend, "realtime_preset": args.realtime}
     realtime = not (args.backend == "replay" or (args.backend == "sim" and args.fast))

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -101,9 +102,15 @@ def test_bad_cores(capsys, log_path, tmp_path, content, message):
     assert capsys.readouterr().err.strip() == f"subsoil map: error: {p}: {message}"
 
 
-def test_bad_options(capsys, log_path, tmp_path):
-    assert main(["map", str(log_path), "--resolution", "0", "--out", str(tmp_path)]) == 2
-    assert capsys.readouterr().err.strip() == "subsoil map: error: --resolution must be > 0 m, got 0"
+@pytest.mark.parametrize("argv, message", [
+    (["--resolution", "0"], "--resolution must be > 0 m, got 0"),
+    (["--reference-depth", "-0.1"], "--reference-depth must be > 0 m, got -0.1"),
+    (["--depth-offset", "nan"], "--depth-offset must be a finite length in m, got nan"),
+])
+def test_bad_options(capsys, log_path, tmp_path, argv, message):
+    assert main(["map", str(log_path), *argv, "--out", str(tmp_path / "m")]) == 2
+    assert capsys.readouterr().err.strip() == f"subsoil map: error: {message}"
+    assert not (tmp_path / "m").exists()
 
 
 def test_failed_map_keeps_earlier_products(capsys, log_path, tmp_path):
@@ -118,8 +125,10 @@ def test_failed_map_keeps_earlier_products(capsys, log_path, tmp_path):
     settings.write_text(text.replace('min_depth = { value = 0.05', 'min_depth = { value = 0.39'))
     capsys.readouterr()
     assert main(["map", str(log_path), "--out", str(out), "--settings", str(settings)]) == 2
-    assert capsys.readouterr().err.strip() == ("subsoil map: error: nothing to map: every sample was rejected "
-                                               "(see the counts)")
+    err = capsys.readouterr().err.strip()
+    # every cycle falls to the depth gate, and the message says so
+    assert re.fullmatch(r"subsoil map: error: nothing to map: every one of the (\d+) cycles was rejected "
+                        r"\(depth gate \1\)", err), err
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 

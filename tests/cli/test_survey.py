@@ -77,6 +77,7 @@ def test_survey_log_is_a_run_log(compared):
                                             "give --controller FILE or leave it out"),
     (["--controller", "/nonexistent/c.json"], "subsoil survey: error: /nonexistent/c.json: No such file or directory"),
     (["--settings", "/nonexistent/s.toml"], "subsoil survey: error: /nonexistent/s.toml: no such compaction preset file"),
+    (["--resolution", "0"], "subsoil survey: error: --resolution must be > 0 m, got 0"),  # before driving
     (["--seed", "4294967296"], "subsoil survey: error: argument --seed: must be between 0 and 4294967295, got 4294967296"),
 ])
 def test_bad_input(capsys, tmp_path, argv, message):

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from ..compaction.calibrate import read_cores
-from ..compaction.mapping import make_map
+from ..compaction.mapping import check_map_options, make_map
 from ..compaction.model import DraughtModel, load_draught_model
 from ..compaction.settings import load_mapping_settings
 from ..errors import DataError
@@ -84,10 +84,8 @@ def _text(summary: dict) -> str:
 
 def run(args) -> int:
     log = Path(args.log)
-    if args.resolution is not None and not args.resolution > 0:
-        raise DataError(f"--resolution must be > 0 m, got {args.resolution:g}")
-    if args.reference_depth is not None and not args.reference_depth > 0:
-        raise DataError(f"--reference-depth must be > 0 m, got {args.reference_depth:g}")
+    check_map_options(reference_depth_m=args.reference_depth, resolution_m=args.resolution,
+                      depth_offset_m=args.depth_offset)  # before reading the log or the cores
     model = load_model_arg(args.model)
     settings = load_mapping_settings(args.settings)
     cores = read_cores(args.cores) if args.cores else None

@@ -22,7 +22,7 @@ from .outputs import write_geotiff, write_png, write_points_csv, write_points_gp
 from .process import CompactionLog, Samples, process_log, read_log
 from .settings import MappingSettings
 
-__all__ = ["MapResult", "make_map", "map_samples", "write_products", "OUTPUT_NAMES"]
+__all__ = ["MapResult", "check_map_options", "make_map", "map_samples", "write_products", "OUTPUT_NAMES"]
 
 OUTPUT_NAMES = {"gpkg": "samples.gpkg", "csv": "samples.csv", "geotiff": "bulk_density.tif",
                 "png": "bulk_density.png"}
@@ -61,7 +61,13 @@ def map_samples(samples: Samples, settings: MappingSettings, *, resolution_m: fl
                 bounds=None, seed: int = 0) -> MapGrid:
     """Krige the samples' bulk density at the reference depth."""
     if len(samples) == 0:
-        raise DataError("nothing to map: every sample was rejected (see the counts)")
+        # the counts are the only clue the user gets (no summary is printed for a failed map)
+        c = samples.counts
+        why = [f"{label} {c[k]}" for k, label in (
+            ("nan_values", "NaN"), ("gnss_gap", "gnss gap"), ("hdop", "hdop"), ("speed_gate", "speed gate"),
+            ("depth_gate", "depth gate"), ("draught_gate", "draught gate"), ("trimmed", "trimmed")) if c.get(k)]
+        raise DataError(f"nothing to map: every one of the {c.get('cycles', 0)} cycles was rejected "
+                        f"({', '.join(why) or 'no cycles'})")
     res = settings.processing.resolution if resolution_m is None else float(resolution_m)
     x, y, v, _n = samples.windows()
     return krige_grid(x, y, v, res, settings.kriging, bounds=bounds, seed=seed)
@@ -99,6 +105,21 @@ def write_products(out_dir: str | Path, samples: Samples, grid: MapGrid, *, png:
     return paths
 
 
+def check_map_options(*, reference_depth_m: float | None = None, resolution_m: float | None = None,
+                      depth_offset_m: float | None = None) -> None:
+    """Refuse map options no map can be made with (``None`` = from the preset), before any work is done.
+
+    A NaN offset or a non-positive cell would otherwise surface much later as "every sample was
+    rejected" or a kriging error, after the log was read or the survey driven.
+    """
+    if resolution_m is not None and not resolution_m > 0:
+        raise DataError(f"--resolution must be > 0 m, got {resolution_m:g}")
+    if reference_depth_m is not None and not reference_depth_m > 0:
+        raise DataError(f"--reference-depth must be > 0 m, got {reference_depth_m:g}")
+    if depth_offset_m is not None and not np.isfinite(depth_offset_m):
+        raise DataError(f"--depth-offset must be a finite length in m, got {depth_offset_m:g}")
+
+
 def make_map(log: str | Path | CompactionLog, model: DraughtModel, settings: MappingSettings, *,
              out_dir: str | Path | None, reference_depth_m: float | None = None, resolution_m: float | None = None,
              depth_source: str = "measured", depth_offset_m: float | None = None, bounds=None,
@@ -109,6 +130,7 @@ def make_map(log: str | Path | CompactionLog, model: DraughtModel, settings: Map
     cores (each paired with the nearest logged sample, :func:`~subsoil.compaction.calibrate.pair_cores`)
     and the map is made with the calibrated coefficients; ``calibration.json`` joins the products.
     """
+    check_map_options(reference_depth_m=reference_depth_m, resolution_m=resolution_m, depth_offset_m=depth_offset_m)
     data = log if isinstance(log, CompactionLog) else read_log(log)
     kw = {"reference_depth_m": reference_depth_m, "depth_source": depth_source, "depth_offset_m": depth_offset_m}
     samples = process_log(data, model, settings.processing, **kw)

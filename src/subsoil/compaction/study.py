@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .kriging import MapGrid, krige_grid
-from .mapping import map_samples, write_products
+from .mapping import check_map_options, map_samples, write_products
 from .model import DraughtModel
 from .plot import plot_compare
 from .process import process_log
@@ -70,6 +70,7 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     case. ``controller`` is the run-time controller of (c). With ``out_dir`` the first field's run logs
     and every case's map products are written under it.
     """
+    check_map_options(resolution_m=resolution_m)  # before driving the lines
     # the map is given the field's true *mean* depth gradient, as cores at two depths would give it; what
     # it cannot know is how the gradient varies over the field (zones.depth_gradient_sd)
     mapping = dataclasses.replace(mapping, processing=dataclasses.replace(

@@ -40,3 +40,18 @@ def test_export_may_replace_an_earlier_export(capsys, tmp_path, run_log):
         assert main(["log", "export", str(run_log), "--format", "csv", "--out", str(out)]) == 0
     assert "30 cycles" in capsys.readouterr().out
     assert len(out.read_text().splitlines()) == 31
+
+
+def test_damaged_cycle_value_is_named(capsys, tmp_path, run_log):
+    import sqlite3
+
+    with sqlite3.connect(run_log) as db:  # text in a REAL column: an edited or damaged file
+        db.execute("UPDATE cycles SET depth_measured_m = 'abc' WHERE id = 7")
+    for argv in (["log", "export", str(run_log), "--format", "csv", "--out", str(tmp_path / "o.csv")],
+                 ["map", str(run_log), "--out", str(tmp_path / "m")],
+                 ["run", "--backend", "replay", "--replay", str(run_log), "--log", str(tmp_path / "r.sqlite")]):
+        assert main(argv) == 2
+        assert capsys.readouterr().err.strip().splitlines()[-1] == (
+            f"subsoil {argv[0]}: error: {run_log}: run log is damaged: cycle 7 has depth_measured_m = 'abc', "
+            "not a number")
+

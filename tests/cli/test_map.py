@@ -102,6 +102,18 @@ def test_bad_cores(capsys, log_path, tmp_path, content, message):
     assert capsys.readouterr().err.strip() == f"subsoil map: error: {p}: {message}"
 
 
+def test_log_without_cycles(capsys, log_path, tmp_path):
+    import shutil  # noqa: PLC0415
+    import sqlite3  # noqa: PLC0415
+
+    path = tmp_path / "no-cycles.sqlite"
+    shutil.copyfile(log_path, path)
+    with sqlite3.connect(path) as db:  # GNSS track kept, the cycles gone
+        db.execute("DELETE FROM cycles")
+    assert main(["map", str(path), "--out", str(tmp_path / "m")]) == 2
+    assert capsys.readouterr().err.strip() == "subsoil map: error: nothing to map: the log has no cycles"
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--resolution", "0"], "--resolution must be > 0 m, got 0"),
     (["--reference-depth", "-0.1"], "--reference-depth must be > 0 m, got -0.1"),

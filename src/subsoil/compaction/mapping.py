@@ -66,8 +66,9 @@ def map_samples(samples: Samples, settings: MappingSettings, *, resolution_m: fl
         why = [f"{label} {c[k]}" for k, label in (
             ("nan_values", "NaN"), ("gnss_gap", "gnss gap"), ("hdop", "hdop"), ("speed_gate", "speed gate"),
             ("depth_gate", "depth gate"), ("draught_gate", "draught gate"), ("trimmed", "trimmed")) if c.get(k)]
-        raise DataError(f"nothing to map: every one of the {c.get('cycles', 0)} cycles was rejected "
-                        f"({', '.join(why) or 'no cycles'})")
+        if not c.get("cycles"):
+            raise DataError("nothing to map: the log has no cycles")
+        raise DataError(f"nothing to map: every one of the {c['cycles']} cycles was rejected ({', '.join(why)})")
     res = settings.processing.resolution if resolution_m is None else float(resolution_m)
     x, y, v, _n = samples.windows()
     return krige_grid(x, y, v, res, settings.kriging, bounds=bounds, seed=seed)

@@ -70,14 +70,21 @@ class RunLogReader:
         bad = [c for c in cols if c not in CYCLE_COLUMNS]
         if bad:
             raise DataError(f"run log has no cycle column '{bad[0]}'")
-        rows = self._query(f"SELECT {', '.join(cols)} FROM cycles ORDER BY id")
+        rows = self._query(f"SELECT id, {', '.join(cols)} FROM cycles ORDER BY id")
         out: dict[str, np.ndarray] = {}
-        for i, c in enumerate(cols):
+        for i, c in enumerate(cols, start=1):
             values = [r[i] for r in rows]
             if c in CYCLE_TEXT:
                 out[c] = np.array(values, dtype=object)
-            else:
+                continue
+            try:
                 out[c] = np.array([np.nan if v is None else v for v in values], dtype=float)
+            except (TypeError, ValueError):
+                # SQLite keeps whatever was written into a REAL column; the writer only writes numbers,
+                # so text here means the file was edited or damaged: name the first such cycle
+                k = next(k for k, v in enumerate(values) if v is not None and not isinstance(v, (int, float)))
+                raise DataError(f"{self.path}: run log is damaged: cycle {rows[k][0]} has {c} = {values[k]!r}, "
+                                f"not a number") from None
         return out
 
     def nmea(self) -> list[tuple[float, str]]:

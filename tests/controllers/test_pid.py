@@ -5,7 +5,7 @@ import math
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.signal import lfilter
 
@@ -124,6 +124,7 @@ def test_external_saturation_flag_freezes_integrator():
 @settings(max_examples=40, deadline=None)
 @given(manual=st.floats(0.0, 10.0), e=st.floats(-0.05, 0.05), n=st.integers(1, 50),
        aw=st.sampled_from(["clamp", "back_calculation"]))
+@example(manual=7.0, e=0.046875, n=1, aw="clamp")  # P + D alone exceed the range: no bumpless promise
 def test_bumpless_manual_to_auto(manual, e, n, aw):
     pid = make(anti_windup=aw)
     for _ in range(5):
@@ -131,13 +132,15 @@ def test_bumpless_manual_to_auto(manual, e, n, aw):
     pid.set_manual(manual)
     for _ in range(n):
         assert pid.step(e, 0.0, DT) == pytest.approx(manual, abs=1e-12)
+    c = pid.coefficients
+    # the integrator tracks manual - P - D; it can only do so while that lies in its range (+-5 V)
+    tracking = manual - LIMITS["v_nominal"] - c.q0 * e - float(pid._d)
     pid.set_auto()
     v = pid.step(e, 0.0, DT)
-    c = pid.coefficients
     # with the error held, the first automatic command differs from the manual one only by one
     # integration step and the decay of the filtered derivative (a*D - D): no jump
     bound = abs(c.qi * e) + abs((1 - c.a) * float(pid._d)) + 1e-9
-    if LIMITS["v_min"] < manual < LIMITS["v_max"] and abs(manual - LIMITS["v_nominal"] - c.q0 * e) < 5.0:
+    if LIMITS["v_min"] < manual < LIMITS["v_max"] and abs(tracking) < 5.0:
         assert abs(v - manual) <= bound
 
 

@@ -1,5 +1,7 @@
 """``subsoil calibrate``: bad input is refused in one line before the (minutes long) fit starts."""
 
+from pathlib import Path
+
 import pytest
 
 from subsoil.cli import main
@@ -19,3 +21,10 @@ def test_bad_input(capsys, tmp_path, argv, message):
     err = capsys.readouterr().err
     assert err == f"subsoil calibrate: error: {message.format(tmp=tmp_path)}\n"  # one line, no progress first
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs a read-only /proc (Linux)")
+def test_unwritable_out_is_refused_before_the_fit(capsys):
+    # /proc refuses new files even to root: the fit would have run for minutes and then been lost
+    assert main(["calibrate", "--runs", "1", "--out", "/proc/subsoil-field.toml"]) == 2
+    assert capsys.readouterr().err == "subsoil calibrate: error: /proc/subsoil-field.toml: No such file or directory\n"

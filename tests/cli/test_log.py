@@ -6,12 +6,18 @@ from subsoil.cli import main
 from subsoil.runlog import RunLogWriter
 
 
+GGA = [(0.0, "$GNGGA,100000.00,5051.6145342,N,00440.8026665,E,4,14,0.8,0.000,M,0.000,M,,*40"),
+       (0.1, "$GNGGA,100000.10,5051.6145257,N,00440.8027683,E,4,14,0.8,0.000,M,0.000,M,,*4D")]
+
+
 @pytest.fixture()
 def run_log(tmp_path):
     path = tmp_path / "run.sqlite"
     with RunLogWriter(path, meta={"machine_preset": "nh8160-subsoiler"}, commit_interval_s=0.2) as log:
         for k in range(30):
             log.cycle(t_s=k / 30, mode="auto", depth_measured_m=0.15, command_v=5.0)
+        for t, gga in GGA:
+            log.nmea(t, gga)
     return path
 
 
@@ -23,6 +29,8 @@ def run_log(tmp_path):
     (["export", "{log}", "--format", "parquet", "--out", "{other}"],
      "{other}: is a subsoil run log (refusing to overwrite it with an export)"),
     (["export", "{log}", "--format", "csv", "--out", "{dir}"], "{dir}: Is a directory"),
+    (["export", "{log}", "--format", "gpkg", "--out", "{other}/x.gpkg"],
+     "{other}/x.gpkg: cannot write the GeoPackage (sqlite3_open({other}/x.gpkg) failed: unable to open database file)"),
 ])
 def test_bad_input(capsys, tmp_path, run_log, argv, message):
     other = tmp_path / "other.sqlite"

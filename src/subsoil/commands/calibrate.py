@@ -30,6 +30,11 @@ def _check_out(out: Path) -> None:
         raise DataError(f"{out}: {out.parent} is not an existing folder")
     if out.suffix.lower() != ".toml":
         raise DataError(f"{out}: a field preset is a .toml file")
+    existed = out.exists()
+    with out.open("a"):  # can we write there at all? (an OSError here costs nothing; after the fit, minutes)
+        pass
+    if not existed:
+        out.unlink()
 
 
 def run(args) -> int:

@@ -100,6 +100,7 @@ def _write_parquet(out: Path, cycles: dict[str, np.ndarray], meta: dict) -> None
 
 
 def _write_gpkg(out: Path, cycles: dict[str, np.ndarray], nmea: list) -> dict:
+    import pyogrio.errors  # noqa: PLC0415
     import pyogrio.raw  # noqa: PLC0415
     import shapely  # noqa: PLC0415
 
@@ -120,6 +121,9 @@ def _write_gpkg(out: Path, cycles: dict[str, np.ndarray], nmea: list) -> dict:
     data += [placed["lat_deg"], placed["lon_deg"]]
     if out.exists():
         out.unlink()  # GDAL would add a layer to an existing GeoPackage rather than replace it
-    pyogrio.raw.write(str(out), geom, data, fields, layer="cycles", driver="GPKG", geometry_type="Point",
-                      crs=placed["crs"].to_wkt())
+    try:
+        pyogrio.raw.write(str(out), geom, data, fields, layer="cycles", driver="GPKG", geometry_type="Point",
+                          crs=placed["crs"].to_wkt())
+    except pyogrio.errors.DataSourceError as exc:  # GDAL's words for a folder that is missing or read-only
+        raise DataError(f"{out}: cannot write the GeoPackage ({exc})") from None
     return {"placed": int(keep.size), "crs": placed["crs"].to_string()}

@@ -77,3 +77,22 @@ def test_draught_closed_form(soil):
 def test_moisture_sd_check(soil):
     with pytest.raises(ConfigError, match="moisture_sd"):
         replace(soil, moisture_sd=20.0)
+
+
+def test_line_draws_have_the_field_statistics():
+    # Exponential covariance (the preset's): mean, variance and correlation exp(-r / l) at a lag r
+    from subsoil.plant.field import load_field
+    from subsoil.plant.soil import realise_soil_line
+
+    soil = load_field("field-a").soil
+    assert soil.covariance == "exponential"
+    rng = np.random.default_rng(7)
+    dx, n, lag = 0.5, 41, 10
+    draws = np.array([realise_soil_line(soil, 0.0, dx, n, rng=rng)[0] for _ in range(4000)])
+    assert draws.mean() == pytest.approx(soil.bulk_density_mean, abs=3 * soil.bulk_density_sd / np.sqrt(4000))
+    assert draws.std() == pytest.approx(soil.bulk_density_sd, rel=0.05)
+    r = np.corrcoef(draws[:, 0], draws[:, lag])[0, 1]
+    assert r == pytest.approx(np.exp(-lag * dx / soil.bulk_density_corr_length), abs=0.05)
+    flat = replace(soil, bulk_density_sd=0.0)
+    rho, _ = realise_soil_line(flat, 0.0, dx, n, rng=rng)
+    np.testing.assert_array_equal(rho, soil.bulk_density_mean)

@@ -17,6 +17,8 @@ pushes the tine down (the sign convention of ``f_s`` in :mod:`subsoil.plant.trac
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -31,6 +33,7 @@ __all__ = [
     "COVARIANCES",
     "realise_soil",
     "realise_soil_grid",
+    "realise_soil_line",
     "bulk_density_at_depth",
     "draught_n",
     "vertical_force_n",
@@ -149,6 +152,39 @@ def realise_soil(soil: SoilParams, x_m, y_m=None, *, batch: int = 1,
         rho[i] = _draw(soil, "rho", pos, "unstructured", s_rho)
         w[i] = _draw(soil, "w", pos, "unstructured", s_w)
     return rho, np.maximum(w, 0.0)
+
+
+@lru_cache(maxsize=16)
+def _line_factor(model_name: str, var: float, length: float, x0: float, dx: float, n: int) -> np.ndarray:
+    # Lower Cholesky factor of the covariance on a regular line (same GSTools model and integral scale
+    # as the 2-D fields), so a draw is one matrix-vector product. A relative jitter of 1e-10 on the
+    # diagonal keeps the smooth Gaussian covariance numerically positive definite.
+    x = x0 + dx * np.arange(n)
+    model = _GS_MODELS[model_name](dim=1, var=var, len_scale=length)
+    cov = model.covariance(np.abs(x[:, None] - x[None, :]))
+    return np.linalg.cholesky(cov + 1e-10 * var * np.eye(n))
+
+
+def realise_soil_line(soil: SoilParams, x0_m: float, dx_m: float, n: int, *, rng: np.random.Generator
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """One realisation of bulk density and moisture on the regular line ``x0 + dx k`` (k < n).
+
+    The exact Gaussian draw (Cholesky of the covariance, cached per soil and line), for the passes
+    of the simulator: the same statistics as :func:`realise_soil`, without building a GSTools random
+    field per pass. Returns ``(rho, moisture)``, each (n,), moisture clipped at zero.
+    """
+    rng = _check_rng(rng)
+    if not (math.isfinite(x0_m) and math.isfinite(dx_m) and dx_m > 0 and int(n) >= 1):
+        raise DataError("realise_soil_line: need a finite start, a spacing > 0 and at least one point")
+    out = []
+    for which in ("rho", "w"):
+        model, mean = _field(soil, which, 1)
+        if model.var == 0.0:
+            out.append(np.full(int(n), mean))
+            continue
+        factor = _line_factor(soil.covariance, float(model.var), float(model.len_scale), float(x0_m), float(dx_m), int(n))
+        out.append(mean + factor @ rng.standard_normal(int(n)))
+    return out[0], np.maximum(out[1], 0.0)
 
 
 def realise_soil_grid(soil: SoilParams, x_m, y_m, *, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -41,7 +41,7 @@ import numpy as np
 from ..errors import ModelError
 from ..machine import Machine
 from ..plant.field import FieldParams
-from ..plant.soil import draught_n, realise_soil, vertical_force_n
+from ..plant.soil import draught_n, realise_soil_line, vertical_force_n
 from ..plant.terrain import FieldSurface, realise_field
 from ..plant.tractor import COMBINED_INPUTS, combined_state_space
 from ..sensors.ultrasonic import UltrasonicSensor
@@ -125,11 +125,12 @@ class Twin:
         if field.soil is None:
             self._rho = self._moisture = np.full_like(self.surface.soil, np.nan)
         else:
-            coarse = np.arange(self.surface.x[0], self.surface.x[-1] + self.settings.soil_spacing,
-                               self.settings.soil_spacing)
-            soils = [realise_soil(field.soil, coarse, batch=1, rng=g) for g in gens]
-            self._rho = np.stack([np.interp(self.surface.x, coarse, s[0][0]) for s in soils])
-            self._moisture = np.stack([np.interp(self.surface.x, coarse, s[1][0]) for s in soils])
+            step = self.settings.soil_spacing
+            n = int(np.ceil((self.surface.x[-1] - self.surface.x[0]) / step)) + 1
+            coarse = self.surface.x[0] + step * np.arange(n)
+            soils = [realise_soil_line(field.soil, float(coarse[0]), step, n, rng=g) for g in gens]
+            self._rho = np.stack([np.interp(self.surface.x, coarse, rho) for rho, _ in soils])
+            self._moisture = np.stack([np.interp(self.surface.x, coarse, w) for _, w in soils])
         self.rng = BatchRNG(gens, self.settings.noise_buffer)
         # Sensors and what they roll on / look at; the LVDT is calibrated once per machine, as in the
         # paper, with its own stream so the calibration does not depend on the batch.

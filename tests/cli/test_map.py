@@ -102,6 +102,14 @@ def test_bad_cores(capsys, log_path, tmp_path, content, message):
     assert capsys.readouterr().err.strip() == f"subsoil map: error: {p}: {message}"
 
 
+def test_out_that_is_a_file(capsys, log_path, tmp_path):
+    f = tmp_path / "m"
+    f.write_text("mine")
+    assert main(["map", str(log_path), "--out", str(f)]) == 2
+    assert capsys.readouterr().err.strip() == f"subsoil map: error: {f}: is a file, expected a folder for the map products"
+    assert f.read_text() == "mine"
+
+
 def test_log_without_cycles(capsys, log_path, tmp_path):
     import shutil  # noqa: PLC0415
     import sqlite3  # noqa: PLC0415

@@ -91,3 +91,12 @@ def test_bad_controller_json(capsys, tmp_path):
     p.write_text("{not json")
     assert main(["survey", "--controller", str(p), "--out", str(tmp_path / "o")]) == 2
     assert capsys.readouterr().err.startswith(f"subsoil survey: error: {p}: not valid JSON")
+
+
+def test_out_that_is_a_file_is_refused_before_driving(capsys, tmp_path):
+    f = tmp_path / "survey-out"
+    f.write_text("mine")
+    assert main(["survey", "--lines", "1", "--out", str(f)]) == 2
+    cap = capsys.readouterr()
+    assert cap.err == f"subsoil survey: error: {f}: is a file, expected a folder for the map products\n"  # no "driving"
+    assert f.read_text() == "mine"

@@ -22,7 +22,7 @@ from .outputs import write_geotiff, write_png, write_points_csv, write_points_gp
 from .process import CompactionLog, Samples, process_log, read_log
 from .settings import MappingSettings
 
-__all__ = ["MapResult", "check_map_options", "make_map", "map_samples", "write_products", "OUTPUT_NAMES"]
+__all__ = ["MapResult", "check_map_options", "make_map", "output_folder", "map_samples", "write_products", "OUTPUT_NAMES"]
 
 OUTPUT_NAMES = {"gpkg": "samples.gpkg", "csv": "samples.csv", "geotiff": "bulk_density.tif",
                 "png": "bulk_density.png"}
@@ -87,10 +87,18 @@ def _atomic(path: Path, writer) -> str:
     return str(path)
 
 
+def output_folder(path: str | Path) -> Path:
+    """The products folder ``path``, made if missing; a file in its place is a :class:`DataError`."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise DataError(f"{out}: is a file, expected a folder for the map products")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def write_products(out_dir: str | Path, samples: Samples, grid: MapGrid, *, png: bool = True) -> dict:
     """Write the four products into ``out_dir``; return ``{kind: path}``."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_folder(out_dir)
     pts = samples.points
     model_note = "illustrative draught model (not calibrated)" if samples.model.illustrative else \
         f"draught model: {samples.model.source}"
@@ -132,6 +140,8 @@ def make_map(log: str | Path | CompactionLog, model: DraughtModel, settings: Map
     and the map is made with the calibrated coefficients; ``calibration.json`` joins the products.
     """
     check_map_options(reference_depth_m=reference_depth_m, resolution_m=resolution_m, depth_offset_m=depth_offset_m)
+    if out_dir is not None:
+        output_folder(out_dir)  # before the work
     data = log if isinstance(log, CompactionLog) else read_log(log)
     kw = {"reference_depth_m": reference_depth_m, "depth_source": depth_source, "depth_offset_m": depth_offset_m}
     samples = process_log(data, model, settings.processing, **kw)

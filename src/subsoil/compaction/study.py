@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .kriging import MapGrid, krige_grid
-from .mapping import check_map_options, map_samples, write_products
+from .mapping import check_map_options, map_samples, output_folder, write_products
 from .model import DraughtModel
 from .plot import plot_compare
 from .process import process_log
@@ -71,6 +71,7 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     and every case's map products are written under it.
     """
     check_map_options(resolution_m=resolution_m)  # before driving the lines
+    out = output_folder(out_dir) if out_dir is not None else None  # a bad --out fails now, not after the drive
     # the map is given the field's true *mean* depth gradient, as cores at two depths would give it; what
     # it cannot know is how the gradient varies over the field (zones.depth_gradient_sd)
     mapping = dataclasses.replace(mapping, processing=dataclasses.replace(
@@ -91,7 +92,6 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
             if progress:
                 progress(f"driving {fields} x {s.survey.lines} survey lines {name}")
             driven[name] = drive_lines(s.survey, ctrl, seed=terrain_seed, fields=fields, machine=machine, field=field)
-    out = Path(out_dir) if out_dir is not None else None
     results = []
     n_lines = s.survey.lines
     for j, truth in enumerate(truths):
@@ -104,7 +104,6 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
             rec = simulate_records(s, truth, lines.rows(j * n_lines, (j + 1) * n_lines),
                                    rng=np.random.default_rng(noise_seeds[j]), controller_json=cj)
             if out is not None and j == 0:
-                out.mkdir(parents=True, exist_ok=True)
                 log_path = out / f"survey-{name}.sqlite"
                 if log_path.exists():
                     log_path.unlink()  # a re-run of the study replaces its own simulated log

@@ -182,8 +182,10 @@ def read_preset(kind: str, name_or_path: str | Path) -> tuple[dict, str]:
     field) or ``presets/<kind>``; anything ending in ``.toml`` or holding a ``/`` is a file path.
     """
     text_path = str(name_or_path)
-    if text_path.endswith(".toml") or "/" in text_path or Path(text_path).is_file():
+    if text_path.endswith(".toml") or "/" in text_path or Path(text_path).exists():
         path = Path(text_path)
+        if path.is_dir():
+            raise ConfigError(f"{path}: is a directory, expected a {kind} preset file (.toml)")
         if not path.is_file():
             raise ConfigError(f"{path}: no such {kind} preset file")
         where, data = str(path), path.read_bytes()
@@ -194,7 +196,8 @@ def read_preset(kind: str, name_or_path: str | Path) -> tuple[dict, str]:
             raise ConfigError(f"unknown {kind} preset '{text_path}' (available: {names})")
         where, data = f"{kind} preset '{text_path}'", res.read_bytes()
     try:
-        return tomllib.loads(data.decode("utf-8")), where
+        # utf-8-sig: an editor's byte-order mark is not a TOML syntax error
+        return tomllib.loads(data.decode("utf-8-sig")), where
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{where}: not valid TOML ({exc})") from None
 

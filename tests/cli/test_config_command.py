@@ -1,0 +1,32 @@
+"""``subsoil config``: a preset given as a file is read as the user's editor wrote it; bad ones are one line."""
+
+from importlib import resources
+
+import pytest
+
+from subsoil.cli import main
+
+
+def _shipped_machine() -> bytes:
+    return (resources.files("subsoil") / "presets" / "machines" / "nh8160-subsoiler.toml").read_bytes()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: p.mkdir(), "{p}: is a directory, expected a machine preset file (.toml)"),
+    (lambda p: None, "{p}: no such machine preset file"),
+    (lambda p: p.write_text("hitch = [\n"), "{p}: not valid TOML (Invalid value (at end of document))"),
+    (lambda p: p.write_bytes(_shipped_machine().replace(b"tau = { value = 5.128", b"tau = { value = nan")),
+     "{p}: 'hitch.tau': must be finite, got nan"),
+])
+def test_bad_preset_file(capsys, tmp_path, make, message):
+    p = tmp_path / "m.toml"
+    make(p)
+    assert main(["config", "show", "--preset", str(p)]) == 2
+    assert capsys.readouterr().err == f"subsoil config: error: {message.format(p=p)}\n"
+
+
+def test_preset_with_a_byte_order_mark_reads(capsys, tmp_path):
+    p = tmp_path / "m.toml"
+    p.write_bytes(b"\xef\xbb\xbf" + _shipped_machine())  # as some Windows editors save it
+    assert main(["config", "show", "--preset", str(p)]) == 0
+    assert "hitch.tau" in capsys.readouterr().out

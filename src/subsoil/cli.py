@@ -32,7 +32,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="subsoil", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="subsoil", description="Automatic depth control of a subsoiler used as an on-line "
+                     "soil compaction sensor, and the compaction maps it makes. Start with 'subsoil demo'.")
     parser.add_argument("--version", action="version", version=f"subsoil {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in command_modules():

@@ -134,7 +134,7 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
         summary["trials"][name] = summ
         bound = _bound_std(ident.model, results["none"], settings)
         summary["trials"][name]["bound_std_m"] = bound
-        md += [f"### {name}: {trial.field} at {trial.speed_m_s:g} m/s over {trial.length_m:g} m", "",
+        md += [f"### {name} at {trial.speed_m_s:g} m/s over {trial.length_m:g} m", "",
                "| controller | range measured | range true | below 1.1 Hz measured | beyond 1.1 Hz measured | std true |",
                "|---|---|---|---|---|---|"]
         for k in CONTROLLERS:
@@ -142,7 +142,7 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
             md.append(f"| {k} | {_cell(s['range_m']['measured'])} | {_cell(s['range_m']['true'])} | "
                       f"{_cell(s['range_low_m']['measured'])} | {_cell(s['range_high_m']['measured'])} | "
                       f"{_cell(s['std_m']['true'])} |")
-        md += ["", f"The bound (system.md section 4): no causal controller on the identified hitch, with a perfect "
+        md += ["", f"The bound: no causal controller on the identified hitch, with a perfect "
                    f"depth measurement at {settings.control_rate:g} Hz, gets the true depth's standard deviation below "
                    f"**{1e3 * bound:.2g} mm** against this field's uncontrolled depth variation (median of the fields; "
                    f"compare the last column). The sensor, not the hitch, is what keeps the controllers above it.", ""]

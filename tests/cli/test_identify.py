@@ -122,6 +122,10 @@ def test_bad_input_exits_2_with_one_line(capsys, tmp_path, data_csv):
     binary = tmp_path / "binary.csv"
     binary.write_bytes(b"t,u,y\n\xff\xfe\x00\x81\n")
     assert _bad(capsys, [str(binary), "--period", str(N)]) == f"{P}{binary}: not UTF-8 text (expected a CSV data file)"
+    mat = tmp_path / "run.mat"
+    mat.write_text("garbage")
+    assert _bad(capsys, [str(mat), "--period", str(N)]) == (
+        f"{P}{mat}: not a readable MATLAB file (Mat file appears to be truncated)")
     empty = tmp_path / "empty.csv"
     empty.write_text("")
     assert _bad(capsys, [str(empty), "--period", str(N)]) == f"{P}{empty}: empty file, expected a header naming t,u,y"

@@ -54,6 +54,18 @@ def test_bad_input(capsys, argv, message):
     assert len(err) == 1
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--length", "1"], "sensor test: a 1 m line at 0.5 m/s leaves 0 samples to compare (the first 2 m settle, "
+                        "the ultrasonic lags 0.05 m); drive a longer line"),
+    (["--speed", "100", "--length", "5"], "sensor test: a 5 m line at 100 m/s leaves 0 samples to compare (the first "
+                                          "2 m settle, the ultrasonic lags 10 m); drive a longer line"),
+])
+def test_line_too_short_to_compare(capsys, argv, message):
+    assert main(["sensors", "--surface", "asphalt", "--lines", "1", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["sensors: asphalt ...", f"subsoil sensors: error: {message}"]  # progress, then one line
+
+
 def test_plot_and_fused_sinkage(capsys, tmp_path):
     png = tmp_path / "sensors.png"
     assert main(["sensors", "--surface", "field-a", "--lines", "1", "--length", "12", "--plot", str(png),

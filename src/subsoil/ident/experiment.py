@@ -285,10 +285,11 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
 
 def _read_mat(path: Path) -> dict[str, np.ndarray]:
     from scipy.io import loadmat  # noqa: PLC0415 (only .mat users pay the import)
+    from scipy.io.matlab import MatReadError  # noqa: PLC0415
 
     try:
         mat = loadmat(str(path))
-    except (ValueError, NotImplementedError, TypeError) as exc:
+    except (MatReadError, ValueError, NotImplementedError, TypeError) as exc:
         raise DataError(f"{path}: not a readable MATLAB file ({exc})") from None
     missing = [c for c in _COLUMNS if c not in mat]
     if missing:

@@ -143,6 +143,10 @@ def drive_sensors(
     x_measured_us = x_tine - speed_m_s * u.lag + s_us
     x_wheel = x_tine + s_wheel
     keep = (x_tine >= settle_m) & (x_wheel <= x_measured_us[-1]) & (x_wheel >= x_measured_us[0])
+    if keep.sum() < 2:  # nothing to compare: the statistics below would be of an empty line
+        raise ModelError(f"sensor test: a {length_m:g} m line at {speed_m_s:g} m/s leaves {int(keep.sum())} samples "
+                         f"to compare (the first {settle_m:g} m settle, the ultrasonic lags "
+                         f"{speed_m_s * u.lag:.3g} m); drive a longer line")
     us_at_wheel = np.array([np.interp(x_wheel[keep], x_measured_us, h_us[:, b]) for b in range(batch)])
     return DrivenLines(x_m=x_wheel[keep], wheel_m=h_wheel[keep].T.copy(), ultrasonic_m=us_at_wheel,
                        airborne_fraction=airborne / steps)

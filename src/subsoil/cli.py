@@ -60,6 +60,10 @@ def main(argv: list[str] | None = None) -> int:
         name = f"{exc.filename}: " if exc.filename else ""
         print(f"subsoil {args.command}: error: {name}{exc.strerror or exc}", file=sys.stderr)
         return 2
+    except MemoryError:  # a job sized beyond the machine (e.g. --periods 100000): say so, not a traceback
+        print(f"subsoil {args.command}: error: not enough memory for a job this large; make it smaller "
+              f"(fewer runs or periods, a shorter length)", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"subsoil {args.command}: interrupted", file=sys.stderr)
         return 130

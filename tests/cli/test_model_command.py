@@ -44,6 +44,18 @@ def test_plot_into_a_directory_is_refused(capsys, tmp_path):
     assert list(tmp_path.iterdir()) == []  # matplotlib would have written a .png beside it
 
 
+def test_a_job_too_large_for_memory_is_one_line(capsys, monkeypatch):
+    import subsoil.commands.model as model_command
+
+    def huge(args):
+        raise MemoryError("Unable to allocate 3.05 GiB")  # what numpy raises for --periods 100000
+
+    monkeypatch.setattr(model_command, "run", huge)
+    assert main(["model"]) == 2
+    assert capsys.readouterr().err == ("subsoil model: error: not enough memory for a job this large; make it "
+                                       "smaller (fewer runs or periods, a shorter length)\n")
+
+
 def test_unknown_command_is_usage_error(capsys):
     assert main(["fly"]) == 2
     assert capsys.readouterr().err.startswith("subsoil: error: argument COMMAND: invalid choice: 'fly'")

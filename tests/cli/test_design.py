@@ -62,6 +62,19 @@ def test_bad_input_one_line(capsys, argv, message):
     assert err[-1] == message
 
 
+def test_out_never_overwrites_the_plant(capsys, tmp_path):
+    plant = tmp_path / "hitch.json"
+    plant.write_text(json.dumps({"kind": "tf", "num": [0.197], "den": [1.0, 5.128, 5.259], "dt": 0}))
+    before = plant.read_bytes()
+    assert main(["design", "--controller", "p", "--plant", str(plant), "--out", str(plant)]) == 2
+    assert capsys.readouterr().err == (f"subsoil design: error: {plant}: --out would overwrite the --plant input; "
+                                       "choose another file name\n")
+    assert plant.read_bytes() == before
+    png = tmp_path / "p.png"
+    assert main(["design", "--controller", "p", "--out", str(png), "--plot", str(png)]) == 2
+    assert capsys.readouterr().err == f"subsoil design: error: {png}: given as both --out and --plot\n"
+
+
 def test_unstable_plant_file(capsys, tmp_path):
     plant = tmp_path / "unstable.json"
     plant.write_text(json.dumps({"kind": "tf", "num": [1.0], "den": [1.0, -1.0, 2.0], "dt": 0}))

@@ -122,6 +122,10 @@ def test_bad_input_exits_2_with_one_line(capsys, tmp_path, data_csv):
     binary = tmp_path / "binary.csv"
     binary.write_bytes(b"t,u,y\n\xff\xfe\x00\x81\n")
     assert _bad(capsys, [str(binary), "--period", str(N)]) == f"{P}{binary}: not UTF-8 text (expected a CSV data file)"
+    before = path.read_bytes()
+    assert _bad(capsys, [str(path), "--period", str(N), "--out", str(path)]) == (
+        f"{P}{path}: --out would overwrite the DATA input; choose another file name")
+    assert path.read_bytes() == before
     mat = tmp_path / "run.mat"
     mat.write_text("garbage")
     assert _bad(capsys, [str(mat), "--period", str(N)]) == (

@@ -10,7 +10,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["emit", "add_json", "add_preset", "to_jsonable", "progress", "figure_file", "seed_number"]
+__all__ = ["emit", "add_json", "add_preset", "to_jsonable", "progress", "figure_file", "seed_number",
+           "check_outputs"]
 
 
 def add_json(parser) -> None:
@@ -38,6 +39,32 @@ def seed_number(text: str) -> int:
     if not 0 <= value < 2**32:
         raise argparse.ArgumentTypeError(f"must be between 0 and {2**32 - 1}, got {value}")
     return value
+
+
+def check_outputs(inputs: dict[str, str | None], outputs: dict[str, str | None]) -> None:
+    """Refuse output files that would overwrite an input file or each other (``{option: path}``).
+
+    ``design --plant hitch.json --out hitch.json`` would replace the identified model with the
+    controller; checked before any work, so nothing the user has is lost.
+    """
+    import os  # noqa: PLC0415
+
+    from ..errors import DataError  # noqa: PLC0415
+
+    def same(a: str, b: str) -> bool:
+        if os.path.exists(a) and os.path.exists(b):
+            return os.path.samefile(a, b)
+        return os.path.abspath(a) == os.path.abspath(b)
+
+    given_out = [(k, v) for k, v in outputs.items() if v]
+    for o_flag, out in given_out:
+        for i_flag, inp in inputs.items():
+            if inp and same(out, inp):
+                raise DataError(f"{out}: {o_flag} would overwrite the {i_flag} input; choose another file name")
+    for i, (a_flag, a) in enumerate(given_out):
+        for b_flag, b in given_out[i + 1:]:
+            if same(a, b):
+                raise DataError(f"{a}: given as both {a_flag} and {b_flag}")
 
 
 def add_preset(parser, default: str = "nh8160-subsoiler") -> None:

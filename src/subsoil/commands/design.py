@@ -9,7 +9,7 @@ from ..design.controller_json import ALL_TYPES, design_controller
 from ..design.defaults import load_design_defaults
 from ..errors import SpecError
 from ..machine import load_machine
-from ._common import add_json, add_preset, emit, figure_file, progress
+from ._common import add_json, add_preset, check_outputs, emit, figure_file, progress
 
 __all__ = ["register", "run"]
 
@@ -85,6 +85,8 @@ def run(args) -> int:
     for value, name in ((args.settling_time, "--settling-time"), (args.fs, "--fs"),
                         (args.filter_time, "--filter-time")):
         _positive(value, name)
+    check_outputs({"--plant": args.plant, "--preset": args.preset, "--design-preset": args.design_preset},
+                  {"--out": args.out, "--plot": args.plot})
     machine = load_machine(args.preset)
     hp = machine.hitch
     if args.plant:

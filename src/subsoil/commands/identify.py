@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import DataError
 from ..lti import factored, save_model
-from ._common import add_json, add_preset, emit, figure_file, progress, seed_number
+from ._common import add_json, add_preset, check_outputs, emit, figure_file, progress, seed_number
 
 
 def register(sub) -> None:
@@ -62,6 +62,8 @@ def run(args) -> int:
     cost = args.cost or settings.fit.cost
     if args.simulate == bool(args.data):
         raise DataError("give either a DATA file or --simulate")
+    check_outputs({"DATA": args.data, "--preset": args.preset, "--ident-preset": args.ident_preset},
+                  {"--out": args.out, "--plot": args.plot, "--save-data": args.save_data})
     if args.simulate:
         from ..machine import load_machine  # noqa: PLC0415
 

@@ -12,6 +12,8 @@ from subsoil.cli import main
     (["--length", "nan"], "--length must be a positive length in m, got nan"),
     (["--length", "2", "--runs", "1"], "pass too short: 4.0 s of driving, the first 5 s are not scored"),
     (["--controller", "fuzzy"], "--controller: 'fuzzy' is neither none, p, lead, pid, pidf nor a controller JSON file"),
+    (["--controller", "none", "--plant", "hitch.json"],
+     "--plant is the model a --controller p|lead|pid|pidf is designed on; it has no use with --controller none"),
     (["--seed", "-1"], "argument --seed: must be between 0 and 4294967295, got -1"),
     (["--plot", "pass.txt"], "argument --plot: pass.txt: figure file name has '.txt'; use one of .avif, .eps, .gif, .jpeg, .jpg, .pdf, .pgf, .png, .ps, .raw, .rgba, .svg, .svgz, .tif, .tiff, .webp"),
 ])

@@ -40,6 +40,9 @@ def controller_from_arg(value: str, machine, settings, plant_path: str | None = 
     from ..controllers.factory import from_json
     from ..lti import load_model
 
+    if plant_path and value not in DESIGN_TYPES:  # silently unused, the user would think the trial used it
+        raise DataError(f"--plant is the model a --controller {'|'.join(DESIGN_TYPES)} is designed on; "
+                        f"it has no use with --controller {value}")
     if value == "none":
         return None, "none"
     if value in DESIGN_TYPES:

@@ -52,6 +52,14 @@ def test_replay_of_a_sim_log_is_identical(sim_log, capsys):
     assert obj["replay"] == {"commands": 60, "identical": 60, "max_abs_difference_v": 0.0}
 
 
+def test_replay_at_another_rate_is_refused(sim_log, capsys):
+    # 30 Hz readings replayed at 60 Hz would be paired with the wrong times (it ran, 2 of 59 commands equal)
+    assert main(["run", "--backend", "replay", "--replay", str(sim_log), "--rate", "60", "--log", "none"]) == 2
+    assert capsys.readouterr().err == ("subsoil run: error: --rate 60 Hz: a replay runs at the rate the log was "
+                                       "recorded at, 30 Hz\n")
+    assert main(["run", "--backend", "replay", "--replay", str(sim_log), "--rate", "30", "--log", "none"]) == 0
+
+
 def test_replay_of_a_pidf_run_is_identical_and_another_controller_is_not(tmp_path, capsys):
     log = tmp_path / "pidf.sqlite"
     run_json(capsys, ["run", "--controller", "pidf", "--fast", "--duration", "4", "--seed", "8", "--log", str(log),
@@ -90,7 +98,10 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
     (["run", "--rate", "-1"], "subsoil run: error: --rate must be a positive number of Hz, got -1"),
     (["run", "--backend", "replay"], "subsoil run: error: --backend replay needs --replay LOG"),
     (["run", "--controller", "/nonexistent/ctrl.json", "--fast"],
-     "subsoil run: error: /nonexistent/ctrl.json: No such file or directory"),
+     "subsoil run: error: --controller: '/nonexistent/ctrl.json' is neither none, p, lead, pid, pidf nor a "
+     "controller JSON file"),
+    (["run", "--controller", "fuzzy", "--fast"],
+     "subsoil run: error: --controller: 'fuzzy' is neither none, p, lead, pid, pidf nor a controller JSON file"),
     (["run", "--backend", "isobus", "--interface", "socketcan"],
      "subsoil run: error: a real tractor needs a sensor source (LVDT ADC) for the isobus backend, "
      "which subsoil does not drive yet; use --interface virtual"),

@@ -69,6 +69,8 @@ def _controller_json(arg: str | None, fallback: dict | None, machine=None) -> di
 
         return design_for_machine(arg, machine, load_sim_settings())
     path = Path(arg)
+    if not path.is_file():
+        raise DataError(f"--controller: {arg!r} is neither none, {', '.join(DESIGN_TYPES)} nor a controller JSON file")
     try:
         obj = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -168,7 +170,11 @@ def _run(args, stack: contextlib.ExitStack) -> int:
 
         backend = ReplayBackend(args.replay)
         ctrl_obj = _controller_json(args.controller, backend.meta.get("controller"), machine)
-        rate = args.rate or backend.rate_hz()
+        rate = backend.rate_hz()
+        if args.rate is not None and abs(args.rate - rate) > 1e-9 * rate:
+            # the log holds one reading per recorded cycle: another rate would pair them with the wrong times
+            raise DataError(f"--rate {args.rate:g} Hz: a replay runs at the rate the log was recorded at, "
+                            f"{rate:g} Hz")
         setpoint = args.setpoint or backend.setpoint_m()
         conversion = backend.conversion()
         virtual_clock = VirtualClock()

@@ -25,6 +25,17 @@ def test_bad_preset_file(capsys, tmp_path, make, message):
     assert capsys.readouterr().err == f"subsoil config: error: {message.format(p=p)}\n"
 
 
+def test_every_listed_preset_shows(capsys):
+    # 'config list' names them, so 'config show' must accept each (design 'autotune' failed: missing 'specs')
+    from subsoil.config import preset_names
+    from subsoil.commands.config import KINDS
+
+    for kind in KINDS:
+        for name in preset_names(kind):
+            assert main(["config", "show", "--kind", kind, "--preset", name]) == 0, (kind, name)
+            assert capsys.readouterr().out.startswith(f"# {kind} preset '{name}'")
+
+
 def test_preset_with_a_byte_order_mark_reads(capsys, tmp_path):
     p = tmp_path / "m.toml"
     p.write_bytes(b"\xef\xbb\xbf" + _shipped_machine())  # as some Windows editors save it

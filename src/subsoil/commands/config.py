@@ -16,8 +16,24 @@ def _validators() -> dict:
     from ..sim.settings import load_sim_settings
 
     return {"machine": load_machine, "field": load_field, "simulation": load_sim_settings,
-            "identification": load_settings, "design": load_design_defaults, "realtime": load_realtime,
+            "identification": load_settings, "design": _validate_design, "realtime": load_realtime,
             "compaction": None, "trials": None}
+
+
+def _validate_design(preset: str) -> None:
+    # presets/design holds two layouts: design defaults ([specs], ...) and autotune's acceptance limits
+    # ([acceptance]); 'config list' lists both, so 'config show' must check each with its own loader
+    from pathlib import Path  # noqa: PLC0415
+
+    from ..design.autotune import load_autotune_limits  # noqa: PLC0415
+    from ..design.defaults import load_design_defaults  # noqa: PLC0415
+
+    table, _ = read_preset("design", preset)
+    if "acceptance" in table and "specs" not in table:
+        is_file = preset.endswith(".toml") or "/" in preset or Path(preset).exists()
+        load_autotune_limits(preset if is_file else None)
+    else:
+        load_design_defaults(preset)
 
 
 KINDS = ("machine", "field", "simulation", "identification", "design", "realtime", "compaction", "trials")

@@ -110,6 +110,15 @@ def test_out_that_is_a_file(capsys, log_path, tmp_path):
     assert f.read_text() == "mine"
 
 
+def test_model_json_of_another_kind_is_named(capsys, log_path, tmp_path):
+    ctrl = tmp_path / "pidf.json"
+    ctrl.write_text(json.dumps({"type": "pidf", "fs": 30.0}))  # a controller, not a draught model
+    assert main(["map", str(log_path), "--model", str(ctrl), "--out", str(tmp_path / "m")]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"subsoil map: error: {ctrl}: missing or wrong field ('terms'); a draught model JSON (calibration.json "
+        "of 'subsoil map --cores') is expected")
+
+
 def test_log_without_cycles(capsys, log_path, tmp_path):
     import shutil  # noqa: PLC0415
     import sqlite3  # noqa: PLC0415

@@ -44,7 +44,7 @@ def load_model_arg(path: str | None) -> DraughtModel:
             obj = json.loads(Path(path).read_text())
         except json.JSONDecodeError as exc:
             raise DataError(f"{path}: not valid JSON ({exc.msg})") from None
-        return DraughtModel.from_dict(obj.get("model", obj) if isinstance(obj, dict) else obj)
+        return DraughtModel.from_dict(obj.get("model", obj) if isinstance(obj, dict) else obj, where=str(path))
     return load_draught_model(path)
 
 

@@ -226,13 +226,14 @@ class DraughtModel:
         return out
 
     @classmethod
-    def from_dict(cls, obj: dict) -> "DraughtModel":
-        """Inverse of :meth:`to_dict` (e.g. a calibration JSON a user keeps)."""
+    def from_dict(cls, obj: dict, where: str = "draught model JSON") -> "DraughtModel":
+        """Inverse of :meth:`to_dict` (e.g. a calibration JSON a user keeps); ``where`` names it in errors."""
         try:
             return cls(tuple(obj["terms"]), tuple(obj["coefficients"]), obj.get("source", "calibrated"),
                        obj.get("standard_errors"))
         except (KeyError, TypeError) as exc:
-            raise DataError(f"draught model JSON: missing or wrong field ({exc})") from None
+            raise DataError(f"{where}: missing or wrong field ({exc}); a draught model JSON (calibration.json "
+                            f"of 'subsoil map --cores') is expected") from None
 
     @classmethod
     def from_table(cls, table: dict, *, where: str) -> "DraughtModel":

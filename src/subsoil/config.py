@@ -185,7 +185,8 @@ def read_preset(kind: str, name_or_path: str | Path) -> tuple[dict, str]:
     if text_path.endswith(".toml") or "/" in text_path or Path(text_path).exists():
         path = Path(text_path)
         if path.is_dir():
-            raise ConfigError(f"{path}: is a directory, expected a {kind} preset file (.toml)")
+            article = "an" if kind[0] in "aeiou" else "a"
+            raise ConfigError(f"{path}: is a directory, expected {article} {kind} preset file (.toml)")
         if not path.is_file():
             raise ConfigError(f"{path}: no such {kind} preset file")
         where, data = str(path), path.read_bytes()

@@ -36,6 +36,12 @@ def test_every_listed_preset_shows(capsys):
             assert capsys.readouterr().out.startswith(f"# {kind} preset '{name}'")
 
 
+def test_directory_as_identification_preset(capsys, tmp_path):
+    assert main(["identify", "--simulate", "--ident-preset", str(tmp_path)]) == 2
+    assert capsys.readouterr().err == (f"subsoil identify: error: {tmp_path}: is a directory, expected an "
+                                       "identification preset file (.toml)\n")
+
+
 def test_preset_with_a_byte_order_mark_reads(capsys, tmp_path):
     p = tmp_path / "m.toml"
     p.write_bytes(b"\xef\xbb\xbf" + _shipped_machine())  # as some Windows editors save it

@@ -22,8 +22,9 @@ def check_figure_path(path: str | Path) -> Path:
     from ..errors import DataError  # noqa: PLC0415
 
     path = Path(path)
-    formats = plt.figure().canvas.get_supported_filetypes()
-    plt.close("all")
+    from matplotlib.backend_bases import FigureCanvasBase  # noqa: PLC0415
+
+    formats = FigureCanvasBase.get_supported_filetypes()  # what savefig can write, without making a figure
     ext = path.suffix.lower().lstrip(".")
     if path.is_dir():
         raise DataError(f"{path}: is a directory, expected a figure file name such as {path / 'figure.png'}")

@@ -128,7 +128,7 @@ def test_data_file_gives_the_twin_model(tmp_path, capsys):
     (["--simulate", "--periods", "1"], "--periods must be at least 2, got 1"),
     (["--simulate", "--field", "moon"],
      f"unknown field preset 'moon' (available: {', '.join(preset_names('field'))})"),
-    (["--simulate", "--autotune-preset", "nope.toml"], "nope.toml: no such autotune preset file"),
+    (["--simulate", "--autotune-preset", "nope.toml"], "nope.toml: no such design preset file"),
 ])
 def test_bad_autotune_arguments(capsys, tmp_path, monkeypatch, args, message):
     monkeypatch.chdir(tmp_path)

@@ -96,3 +96,19 @@ def test_line_draws_have_the_field_statistics():
     flat = replace(soil, bulk_density_sd=0.0)
     rho, _ = realise_soil_line(flat, 0.0, dx, n, rng=rng)
     np.testing.assert_array_equal(rho, soil.bulk_density_mean)
+
+
+def test_gaussian_line_draws_and_long_lines():
+    from subsoil.plant.field import load_field
+    from subsoil.plant.soil import realise_soil_line
+
+    soil = replace(load_field("field-a").soil, covariance="gaussian")
+    rng = np.random.default_rng(3)
+    draws = np.array([realise_soil_line(soil, 0.0, 0.5, 21, rng=rng)[0] for _ in range(3000)])
+    assert draws.std() == pytest.approx(soil.bulk_density_sd, rel=0.05)
+    # GSTools' Gaussian with integral scale l: exp(-pi/4 (r/l)^2)
+    r = np.corrcoef(draws[:, 0], draws[:, 10])[0, 1]
+    assert r == pytest.approx(np.exp(-np.pi / 4 * (5.0 / soil.bulk_density_corr_length) ** 2), abs=0.05)
+    # a 10 km pass: linear cost and memory for the exponential covariance
+    rho, w = realise_soil_line(load_field("field-a").soil, 0.0, 0.25, 40_000, rng=rng)
+    assert rho.shape == w.shape == (40_000,) and np.all(np.isfinite(rho))

@@ -98,3 +98,10 @@ def test_bad_pass_arguments(machine, kwargs, message):
 
     with pytest.raises(DataError, match=message):
         Twin(machine, load_field("asphalt"), **kwargs)
+
+
+def test_impossible_set_depth_is_refused(machine):
+    from subsoil.errors import DataError
+
+    with pytest.raises(DataError, match="set depth must lie between 0 and the tine's length below the frame"):
+        Twin(machine, load_field("asphalt"), speed_m_s=1.0, length_m=5.0, setpoint_depth_m=5.0)

@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 
 from ..errors import DataError, SpecError
-from ._common import add_json, add_preset, emit, progress, to_jsonable
+from ._common import add_json, add_preset, emit, progress, seed_number, to_jsonable
 from ._controllers import DESIGN_TYPES
 from .trial import check_trial_args
 
@@ -36,7 +36,7 @@ def register(sub) -> None:
     p.add_argument("--speed", type=float, default=0.5, metavar="M_PER_S", help="forward speed, m/s (default 0.5)")
     p.add_argument("--length", type=float, default=70.0, metavar="M", help="pass length, m (default 70)")
     p.add_argument("--runs", type=int, default=None, metavar="N", help="random fields (default 20)")
-    p.add_argument("--seed", type=int, default=0, metavar="S", help="seed of the twin experiment and the fields (default 0)")
+    p.add_argument("--seed", type=seed_number, default=0, metavar="S", help="seed of the twin experiment and the fields (default 0)")
     p.add_argument("--types", default=",".join(DESIGN_TYPES), metavar="p,lead,pid,pidf",
                    help="controller types to design and compare (default all)")
     p.add_argument("--settling-time", type=float, metavar="S", help="2 %% settling time in s (default 0.78)")
@@ -99,6 +99,8 @@ def run(args) -> int:
     check_trial_args(args.speed, args.length, args.runs, settings.settle_time)
     if args.periods is not None and args.periods < 2:
         raise DataError(f"--periods must be at least 2, got {args.periods}")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise DataError(f"--out: {args.out} is a file, not a folder")
     limits = load_autotune_limits(args.autotune_preset)
     dd = load_design_defaults()
     machine = load_machine(args.preset)

@@ -16,13 +16,10 @@ itself (``subsoil.ident``) and the file writing, which the ``autotune`` command 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from importlib import resources
-from pathlib import Path
 
-from ..config import build, param
+from ..config import build, param, read_preset
 from ..errors import ConfigError, DataError, ModelError, SpecError
 from .controller_json import design_controller
 
@@ -49,18 +46,7 @@ class _Preset:
 @lru_cache(maxsize=8)
 def load_autotune_limits(path: str | None = None) -> AutotuneLimits:
     """The shipped acceptance limits, or those of the TOML file ``path`` (same layout)."""
-    if path is None:
-        where = "design preset 'autotune'"
-        data = (resources.files("subsoil") / "presets" / "design" / "autotune.toml").read_bytes()
-    else:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"{p}: no such autotune preset file")
-        where, data = str(p), p.read_bytes()
-    try:
-        table = tomllib.loads(data.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{where}: not valid TOML ({exc})") from None
+    table, where = read_preset("design", "autotune" if path is None else path)
     return build(_Preset, table, where=where).acceptance
 
 

@@ -24,6 +24,7 @@ from functools import lru_cache
 
 import gstools as gs
 import numpy as np
+from scipy.signal import lfilter
 
 from ..config import param
 from ..errors import ConfigError, DataError
@@ -154,24 +155,47 @@ def realise_soil(soil: SoilParams, x_m, y_m=None, *, batch: int = 1,
     return rho, np.maximum(w, 0.0)
 
 
-@lru_cache(maxsize=16)
-def _line_factor(model_name: str, var: float, length: float, x0: float, dx: float, n: int) -> np.ndarray:
+#: Largest line drawn by a dense Cholesky factor (smooth covariances); longer lines use GSTools.
+_DENSE_MAX = 1500
+
+
+@lru_cache(maxsize=4)
+def _line_factor(model_name: str, var: float, length: float, dx: float, n: int) -> np.ndarray:
     # Lower Cholesky factor of the covariance on a regular line (same GSTools model and integral scale
     # as the 2-D fields), so a draw is one matrix-vector product. A relative jitter of 1e-10 on the
     # diagonal keeps the smooth Gaussian covariance numerically positive definite.
-    x = x0 + dx * np.arange(n)
+    lags = dx * np.arange(n)
     model = _GS_MODELS[model_name](dim=1, var=var, len_scale=length)
-    cov = model.covariance(np.abs(x[:, None] - x[None, :]))
+    cov = model.covariance(np.abs(lags[:, None] - lags[None, :]))
     return np.linalg.cholesky(cov + 1e-10 * var * np.eye(n))
+
+
+def _line_draw(model: gs.CovModel, model_name: str, dx: float, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Zero-mean Gaussian draw with ``model``'s covariance at ``dx k``, k < n."""
+    if model_name == "exponential":
+        # exp(-r/l) on a regular grid is exactly an AR(1) (Ornstein-Uhlenbeck) sequence:
+        # x_0 ~ N(0, var), x_k = phi x_{k-1} + sqrt(var (1 - phi^2)) e_k with phi = exp(-dx/l)
+        phi = float(model.covariance(dx) / model.var)
+        e = rng.standard_normal(n)
+        x = np.empty(n)
+        x[0] = math.sqrt(model.var) * e[0]
+        if n > 1:
+            x[1:] = lfilter([math.sqrt(model.var * (1.0 - phi**2))], [1.0, -phi], e[1:], zi=[phi * x[0]])[0]
+        return x
+    if n <= _DENSE_MAX:
+        return _line_factor(model_name, float(model.var), float(model.len_scale), float(dx), int(n)) @ rng.standard_normal(n)
+    srf = gs.SRF(model, mean=0.0, seed=int(rng.integers(0, _SEED_SPAN)))
+    return np.asarray(srf((dx * np.arange(n),), mesh_type="unstructured"), float)
 
 
 def realise_soil_line(soil: SoilParams, x0_m: float, dx_m: float, n: int, *, rng: np.random.Generator
                       ) -> tuple[np.ndarray, np.ndarray]:
     """One realisation of bulk density and moisture on the regular line ``x0 + dx k`` (k < n).
 
-    The exact Gaussian draw (Cholesky of the covariance, cached per soil and line), for the passes
-    of the simulator: the same statistics as :func:`realise_soil`, without building a GSTools random
-    field per pass. Returns ``(rho, moisture)``, each (n,), moisture clipped at zero.
+    For the passes of the simulator: the same statistics as :func:`realise_soil` (the same GSTools
+    covariance), drawn exactly without building a random field per pass — an AR(1) recursion for the
+    exponential covariance, a cached Cholesky factor for others (GSTools beyond a few thousand
+    points). Returns ``(rho, moisture)``, each (n,), moisture clipped at zero.
     """
     rng = _check_rng(rng)
     if not (math.isfinite(x0_m) and math.isfinite(dx_m) and dx_m > 0 and int(n) >= 1):
@@ -182,8 +206,7 @@ def realise_soil_line(soil: SoilParams, x0_m: float, dx_m: float, n: int, *, rng
         if model.var == 0.0:
             out.append(np.full(int(n), mean))
             continue
-        factor = _line_factor(soil.covariance, float(model.var), float(model.len_scale), float(x0_m), float(dx_m), int(n))
-        out.append(mean + factor @ rng.standard_normal(int(n)))
+        out.append(mean + _line_draw(model, soil.covariance, float(dx_m), int(n), rng))
     return out[0], np.maximum(out[1], 0.0)
 
 

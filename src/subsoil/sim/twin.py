@@ -108,6 +108,9 @@ class Twin:
         self.batch = int(batch)
         self.dt = 1.0 / self.settings.plant_rate
         self.setpoint_depth = self.settings.setpoint_depth if setpoint_depth_m is None else float(setpoint_depth_m)
+        if not 0.0 < self.setpoint_depth < machine.wheel_sensor.frame_to_tine_tip:
+            raise DataError(f"set depth must lie between 0 and the tine's length below the frame "
+                            f"({machine.wheel_sensor.frame_to_tine_tip:g} m), got {self.setpoint_depth:g} m")
         gens = generators or field_generators(seed, self.batch)
         if len(gens) != self.batch:
             raise ValueError("one generator per field is needed")

@@ -47,7 +47,8 @@ def main() -> None:
             loop = ControlLoop(backend, controller, backend.conversion(),
                                SafetySupervisor(rt.safety, hold_command_v=machine.hitch.v_nominal),
                                rate_hz=args.rate, setpoint_m=rt.loop.setpoint_depth, log=log,
-                               busy_wait_s=rt.loop.busy_wait)
+                               busy_wait_s=rt.loop.busy_wait, gc_slack_s=rt.loop.gc_slack,
+                               gc_full_every=rt.loop.gc_full_every)
             t0 = time.monotonic()
             stats = loop.run(duration_s=args.duration)
             wall = time.monotonic() - t0

@@ -154,3 +154,21 @@ def test_limit_status_freezes_the_pid_integrator():
     integ = np.array(integ)
     assert np.ptp(integ[30:60]) == 0.0  # held while saturated
     assert abs(integ[29] - integ[0]) > 1e-3 and abs(integ[89] - integ[60]) > 1e-3  # integrating otherwise
+
+
+def test_managed_garbage_collection_runs_in_slack_and_is_restored(monkeypatch):
+    import gc
+
+    calls = []
+    monkeypatch.setattr(gc, "collect", lambda generation=2: calls.append(generation) or 0)
+    clock = VirtualClock()
+    loop = ControlLoop(FlatHitchPlant(T), PController(), LINEAR, SafetySupervisor(RT.safety, hold_command_v=5.0),
+                       rate_hz=RATE, setpoint_m=SP, clock=clock, sleep=clock.sleep, gc_slack_s=0.001,
+                       gc_full_every=5)
+    assert gc.isenabled()
+    seen = []
+    loop.on_cycle = lambda rec: seen.append(gc.isenabled())
+    loop.run(cycles=12)
+    assert gc.isenabled(), "automatic collection is back after the run"
+    assert not any(seen), "no automatic collection during the run"
+    assert calls.count(2) == 2 and calls.count(0) == 10  # full after cycles 5 and 10, young otherwise

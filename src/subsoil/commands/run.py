@@ -255,7 +255,8 @@ def _run(args, stack: contextlib.ExitStack) -> int:
                        clock=virtual_clock or time.monotonic,
                        sleep=virtual_clock.sleep if virtual_clock else time.sleep,
                        busy_wait_s=0.0 if virtual_clock else rt.loop.busy_wait,
-                       on_cycle=on_cycle)
+                       on_cycle=on_cycle, gc_slack_s=0.0 if virtual_clock else rt.loop.gc_slack,
+                       gc_full_every=rt.loop.gc_full_every)
     if display is not None:  # operator override from the keyboard, next to the live view
         from ..hardware.operator import HELP, OperatorKeys  # noqa: PLC0415
 

@@ -145,12 +145,19 @@ class ControlLoop:
         Final part of each wait spent spinning (s).
     on_cycle : callable, optional
         Called with each :class:`CycleRecord` (live display); keep it short.
+    gc_slack_s, gc_full_every : float, int
+        With ``gc_slack_s > 0`` Python's automatic garbage collection is off during the run (a
+        collection pass at an arbitrary allocation can stall a cycle by tens of ms); instead the
+        youngest generation is collected after a cycle that leaves at least ``gc_slack_s`` before the
+        next deadline, and every generation every ``gc_full_every`` cycles (again only in slack).
+        0 (the default) leaves the collector as it is.
     """
 
     def __init__(self, backend: Backend, controller, conversion: DepthConversion, supervisor: SafetySupervisor,
                  *, rate_hz: float, setpoint_m: float, log=None, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, busy_wait_s: float = 0.0,
-                 on_cycle: Callable[[CycleRecord], None] | None = None) -> None:
+                 on_cycle: Callable[[CycleRecord], None] | None = None, gc_slack_s: float = 0.0,
+                 gc_full_every: int = 300) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate must be a positive number of Hz, got {rate_hz!r}")
         self.backend, self.controller, self.conversion = backend, controller, conversion
@@ -159,6 +166,7 @@ class ControlLoop:
         self.setpoint_m = float(setpoint_m)
         self.clock, self.sleep, self.busy_wait_s = clock, sleep, float(busy_wait_s)
         self.on_cycle = on_cycle
+        self.gc_slack_s, self.gc_full_every = float(gc_slack_s), max(int(gc_full_every), 1)
         self._stop = threading.Event()
         step = getattr(controller, "step")
         try:
@@ -252,6 +260,9 @@ class ControlLoop:
         if duration_s is not None:
             n_max = min(n_max, int(round(duration_s / self.period_s)))
         T, st = self.period_s, self.stats
+        managed_gc = self.gc_slack_s > 0 and gc.isenabled()
+        if managed_gc:
+            gc.disable()
         start = self.clock()
         k = 0
         try:
@@ -272,8 +283,12 @@ class ControlLoop:
                     late_slots = int(math.floor((done - start) / T)) + 1
                     st.skipped += min(late_slots, n_max) - nxt  # slots of the run that never ran
                     nxt = late_slots
+                elif managed_gc and start + nxt * T - done >= self.gc_slack_s:
+                    gc.collect(2 if st.cycles % self.gc_full_every == 0 else 0)
                 k = nxt
         finally:
+            if managed_gc:
+                gc.enable()
             try:
                 self.backend.write(None)
             finally:

@@ -26,6 +26,8 @@ class LoopSettings:
     busy_wait: float = param("s", ge=0, doc="final part of each wait spent spinning instead of sleeping")
     setpoint_depth: float = param("m", gt=0, doc="working depth set point")
     realtime_priority: int = param("1", ge=0, le=99, doc="SCHED_FIFO priority asked for on Linux; 0: do not ask")
+    gc_slack: float = param("s", ge=0, doc="collect garbage only after a cycle leaving this much time; 0: automatic GC")
+    gc_full_every: int = param("cycles", ge=1, doc="full collection at most this often (in slack)")
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Controller", "depth_error"]
+__all__ = ["Controller", "ManualMode", "depth_error"]
 
 
 @runtime_checkable
@@ -43,3 +43,28 @@ class Controller(Protocol):
 def depth_error(measurement: np.ndarray | float, setpoint: np.ndarray | float) -> np.ndarray:
     """Error in the design model's height convention: ``d_meas - d_ref`` (m)."""
     return np.asarray(measurement, float) - np.asarray(setpoint, float)
+
+
+class ManualMode:
+    """Manual mode shared by the run-time controllers (needs ``v_min``/``v_max`` attributes).
+
+    In manual, ``step`` returns the operator's command (clipped to the limits) and the controller's
+    state tracks it, so switching back to automatic does not jump.
+    """
+
+    _manual: np.ndarray | None = None
+
+    @property
+    def manual(self) -> bool:
+        return self._manual is not None
+
+    def set_manual(self, command: np.ndarray | float) -> None:
+        """Switch to manual: :meth:`step` returns ``command`` (V, clipped) and the state tracks it."""
+        cmd = np.asarray(command, float)
+        if not np.all(np.isfinite(cmd)):
+            raise ValueError("manual command must be finite")
+        self._manual = np.clip(cmd, self.v_min, self.v_max)
+
+    def set_auto(self) -> None:
+        """Back to automatic; the state already tracks the manual command, so nothing jumps."""
+        self._manual = None

@@ -27,11 +27,12 @@ import numpy as np
 from scipy import signal
 
 from ..errors import ConfigError
+from .base import ManualMode
 
 __all__ = ["DiscreteTF"]
 
 
-class DiscreteTF:
+class DiscreteTF(ManualMode):
     """Batched ``C(z)`` in second-order sections.
 
     Parameters
@@ -87,18 +88,6 @@ class DiscreteTF:
         self.fault = np.asarray(False)
         self._manual = None
 
-    @property
-    def manual(self) -> bool:
-        return self._manual is not None
-
-    def set_manual(self, command) -> None:
-        cmd = np.asarray(command, float)
-        if not np.all(np.isfinite(cmd)):
-            raise ValueError("manual command must be finite")
-        self._manual = np.clip(cmd, self.v_min, self.v_max)
-
-    def set_auto(self) -> None:
-        self._manual = None
 
     def _ensure(self, shape: tuple) -> None:
         if self._shape is None:

@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 
+from .base import ManualMode
+
 __all__ = ["NoController"]
 
 
-class NoController:
+class NoController(ManualMode):
     """Holds ``v_nominal`` (V) whatever the depth; manual mode outputs the manual command.
 
     ``fault`` latches (until :meth:`reset`) for elements whose input was not finite, like the others.
@@ -27,18 +29,6 @@ class NoController:
         self._manual = None
         self.fault = np.asarray(False)
 
-    @property
-    def manual(self) -> bool:
-        return self._manual is not None
-
-    def set_manual(self, command) -> None:
-        cmd = np.asarray(command, float)
-        if not np.all(np.isfinite(cmd)):
-            raise ValueError("manual command must be finite")
-        self._manual = np.clip(cmd, self.v_min, self.v_max)
-
-    def set_auto(self) -> None:
-        self._manual = None
 
     def step(self, measurement, setpoint, dt: float, *, saturated=None) -> np.ndarray:
         if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):

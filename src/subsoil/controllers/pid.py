@@ -54,6 +54,7 @@ import control
 import numpy as np
 
 from ..errors import ConfigError
+from .base import ManualMode
 
 __all__ = ["PIDGains", "PIDCoefficients", "pid_coefficients", "pid_discrete_tf", "PID", "METHODS", "ANTI_WINDUP"]
 
@@ -176,7 +177,7 @@ def pid_discrete_tf(c: PIDCoefficients) -> control.TransferFunction:
     return control.tf(num, [1.0, -(1.0 + a), a], c.dt)
 
 
-class PID:
+class PID(ManualMode):
     """Batched run-time PID(F) (module docstring). Build it from a controller JSON with the factory.
 
     Parameters
@@ -243,20 +244,6 @@ class PID:
         elif shape != self._shape:
             raise ValueError(f"batch shape changed from {self._shape} to {shape}; call reset() first")
 
-    @property
-    def manual(self) -> bool:
-        return self._manual is not None
-
-    def set_manual(self, command: np.ndarray | float) -> None:
-        """Switch to manual: :meth:`step` returns ``command`` (V, clipped) and the state tracks it."""
-        cmd = np.asarray(command, float)
-        if not np.all(np.isfinite(cmd)):
-            raise ValueError("manual command must be finite")
-        self._manual = np.clip(cmd, self.v_min, self.v_max)
-
-    def set_auto(self) -> None:
-        """Back to automatic; the integrator already tracks the manual command, so nothing jumps."""
-        self._manual = None
 
     # --- step -----------------------------------------------------------------------------------
     def _coeffs_for(self, dt: float) -> PIDCoefficients:

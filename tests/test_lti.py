@@ -47,5 +47,5 @@ def test_missing_and_garbled_files(tmp_path):
     with pytest.raises(DataError, match="no such model file"):
         load_model(tmp_path / "absent.json")
     (tmp_path / "bad.json").write_text("{not json")
-    with pytest.raises(DataError, match="not a JSON file"):
+    with pytest.raises(DataError, match="not valid JSON"):
         load_model(tmp_path / "bad.json")

@@ -21,7 +21,7 @@ import numpy as np
 from .errors import DataError
 
 __all__ = [
-    "to_json", "from_json", "load_model", "save_model", "factored", "poles_list", "dc_gain", "siso_tf", "coefficients",
+    "to_json", "from_json", "read_json", "load_model", "save_model", "factored", "poles_list", "dc_gain", "siso_tf", "coefficients",
 ]
 
 
@@ -98,15 +98,25 @@ def from_json(obj: Any, where: str = "model", *, allow_improper: bool = False) -
     return control.tf(num, den, float(dt) if dt else 0)
 
 
+def read_json(path: str | Path, what: str) -> Any:
+    """The JSON object in ``path``; a missing file, a directory or bad JSON is one ``DataError`` line
+    naming ``what`` the file should have been (the one reader of the JSON files users hand over)."""
+    path = Path(path)
+    if path.is_dir():
+        raise DataError(f"{path}: is a directory, expected a {what} file")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{path}: no such {what} file") from None
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except UnicodeDecodeError:
+        raise DataError(f"{path}: not valid JSON (not UTF-8 text)") from None
+
+
 def load_model(path: str | Path) -> tuple[control.TransferFunction, dict]:
     """Read a model JSON file; return the TransferFunction and the raw object."""
-    path = Path(path)
-    try:
-        obj = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such model file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not a JSON file ({exc.__class__.__name__})") from None
+    obj = read_json(path, "model")
     return from_json(obj, str(path)), obj
 
 

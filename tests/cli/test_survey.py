@@ -75,7 +75,7 @@ def test_survey_log_is_a_run_log(compared):
     (["--spacing", "-1"], "subsoil survey: error: --spacing must be > 0 m, got -1"),
     (["--compare", "--controller", "none"], "subsoil survey: error: --compare needs a controller for case (c): "
                                             "give --controller FILE or leave it out"),
-    (["--controller", "/nonexistent/c.json"], "subsoil survey: error: /nonexistent/c.json: No such file or directory"),
+    (["--controller", "/nonexistent/c.json"], "subsoil survey: error: /nonexistent/c.json: no such controller file"),
     (["--settings", "/nonexistent/s.toml"], "subsoil survey: error: /nonexistent/s.toml: no such compaction preset file"),
     (["--resolution", "0"], "subsoil survey: error: --resolution must be > 0 m, got 0"),  # before driving
     (["--seed", "4294967296"], "subsoil survey: error: argument --seed: must be between 0 and 4294967295, got 4294967296"),

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..errors import DataError
@@ -38,7 +37,7 @@ def controller_from_arg(value: str, machine, settings, plant_path: str | None = 
     """(run-time controller or None, label) for a ``--controller`` value; a design type is designed on
     the model JSON at ``plant_path`` when given."""
     from ..controllers.factory import from_json
-    from ..lti import load_model
+    from ..lti import load_model, read_json
 
     if plant_path and value not in DESIGN_TYPES:  # silently unused, the user would think the trial used it
         raise DataError(f"--plant is the model a --controller {'|'.join(DESIGN_TYPES)} is designed on; "
@@ -52,8 +51,5 @@ def controller_from_arg(value: str, machine, settings, plant_path: str | None = 
     path = Path(value)
     if not path.is_file():
         raise DataError(f"--controller: {value!r} is neither none, {', '.join(DESIGN_TYPES)} nor a controller JSON file")
-    try:
-        obj = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError):
-        raise DataError(f"{path}: not a controller JSON file") from None
-    return from_json(obj), f"{obj.get('type', '?')} ({path.name})" if isinstance(obj, dict) else path.name
+    obj = read_json(path, "controller")
+    return from_json(obj, str(path)), f"{obj.get('type', '?')} ({path.name})" if isinstance(obj, dict) else path.name

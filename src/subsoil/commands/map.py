@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from ..compaction.calibrate import read_cores
 from ..compaction.mapping import check_map_options, make_map
 from ..compaction.model import DraughtModel, load_draught_model
 from ..compaction.settings import load_mapping_settings
-from ..errors import DataError
+from ..lti import read_json
 from ._common import add_json, emit, progress
 
 
@@ -40,10 +39,7 @@ def load_model_arg(path: str | None) -> DraughtModel:
     if path is None:
         return load_draught_model()
     if str(path).endswith(".json"):
-        try:
-            obj = json.loads(Path(path).read_text())
-        except json.JSONDecodeError as exc:
-            raise DataError(f"{path}: not valid JSON ({exc.msg})") from None
+        obj = read_json(path, "draught model")
         return DraughtModel.from_dict(obj.get("model", obj) if isinstance(obj, dict) else obj, where=str(path))
     return load_draught_model(path)
 

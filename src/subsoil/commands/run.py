@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import json
 import math
 import signal
 import sys
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DataError, SpecError
+from ..lti import read_json
 from ._common import add_json, add_preset, emit, progress, seed_number
 
 BACKENDS = ("sim", "isobus", "replay")
@@ -71,10 +71,7 @@ def _controller_json(arg: str | None, fallback: dict | None, machine=None) -> di
     path = Path(arg)
     if not path.is_file():
         raise DataError(f"--controller: {arg!r} is neither none, {', '.join(DESIGN_TYPES)} nor a controller JSON file")
-    try:
-        obj = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    obj = read_json(path, "controller")
     if not isinstance(obj, dict) or "type" not in obj:
         raise DataError(f"{path}: not a controller JSON (no 'type')")
     return obj

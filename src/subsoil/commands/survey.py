@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-from pathlib import Path
 
 from ..compaction.settings import load_mapping_settings
+from ..lti import read_json
 from ..compaction.study import CASES, run_study, summarise
 from ..compaction.survey import line_positions, load_survey_settings
 from ..errors import DataError
@@ -48,12 +47,8 @@ def _controller(arg, compare: bool, machine_preset: str):
         if compare:
             raise DataError("--compare needs a controller for case (c): give --controller FILE or leave it out")
         return None, None
-    path = Path(arg)
-    try:
-        obj = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: not valid JSON ({exc.msg})") from None
-    return from_json(obj, str(path)), obj
+    obj = read_json(arg, "controller")
+    return from_json(obj, str(arg)), obj
 
 
 def _text(obj: dict) -> str:

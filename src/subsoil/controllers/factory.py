@@ -11,7 +11,6 @@ Every field is checked; a bad one raises :class:`~subsoil.errors.DataError` nami
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -89,11 +88,4 @@ def from_json(obj: Any, where: str = "controller") -> Any:
 
 def load_controller(path: str | Path) -> Any:
     """Read a controller JSON file and build its run-time controller."""
-    path = Path(path)
-    try:
-        obj = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(f"{path}: no such controller file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: not a JSON file ({exc.__class__.__name__})") from None
-    return from_json(obj, str(path))
+    return from_json(lti.read_json(path, "controller"), str(path))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import control
 import numpy as np
@@ -30,8 +31,12 @@ class MachineAnalysis:
         return self.reduction.reduced
 
 
+@lru_cache(maxsize=8)
 def analyse_machine(machine: Machine) -> MachineAnalysis:
-    """Build the combined model of ``machine`` and reduce it to the design model."""
+    """Build the combined model of ``machine`` and reduce it to the design model.
+
+    Cached per machine (presets are frozen): the demo, trial and autotune ask for it once per design.
+    """
     ss = combined_state_space(machine.hitch_model(), machine.tractor_model())
     full = siso_tf(ss[0, COMBINED_INPUTS.index("v")])
     reduction = cancel_near_pairs(full, machine.model.cancel_tolerance)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import DataError, ModelError
 from ..machine import Machine
 from ..plant.field import FieldParams
 from ..plant.soil import draught_n, realise_soil_line, vertical_force_n
@@ -95,8 +95,6 @@ class Twin:
                  batch: int = 1, seed: int | None = None, settings: SimSettings | None = None,
                  setpoint_depth_m: float | None = None, generators: list[np.random.Generator] | None = None,
                  surface: FieldSurface | None = None):
-        from ..errors import DataError
-
         if not np.isfinite(speed_m_s) or speed_m_s <= 0:
             raise DataError(f"speed must be a positive number of m/s, got {speed_m_s!r}")
         if not np.isfinite(length_m) or length_m <= 0:

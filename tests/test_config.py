@@ -36,6 +36,8 @@ CASES = [
     (lambda t: t.split("[sinkage_fusion]")[0], r"missing section '\[sinkage_fusion\]'"),
     (lambda t: t.replace('v_nominal = { value = 5.0', 'v_nominal = { value = 12.0'), r"need v_min < v_nominal < v_max"),
     (lambda t: t + "\n[broken\n", r"not valid TOML"),
+    (lambda t: t.replace("value = [-6.0, 27.0, -6.2]", 'value = [-6.0, "27", -6.2]'),
+     r"'wheel_sensor\.lvdt_coefficients\[1\]': expected a number, got str '27'"),
 ]
 
 
@@ -92,3 +94,31 @@ def test_each_depth_sensor_reads_the_ground_at_its_own_lead():
     assert m.sensor_ahead_of_tine("ultrasonic") == m.wheel_sensor.ahead_of_tine + m.ultrasonic.ahead_of_wheel
     with pytest.raises(ValueError, match="unknown depth sensor 'lidar'"):
         m.sensor_ahead_of_tine("lidar")
+
+
+def _mapping_with_models(tmp_path, value: str):
+    from subsoil.compaction.settings import load_mapping_settings  # noqa: PLC0415
+
+    text = (resources.files("subsoil") / "presets/compaction/mapping.toml").read_text()
+    text = re.sub(r'^models = \{ value = \[[^]]*\]', f"models = {{ value = {value}", text, count=1, flags=re.M)
+    path = tmp_path / "mapping.toml"
+    path.write_text(text)
+    return lambda: load_mapping_settings(path)
+
+
+@pytest.mark.parametrize("value, message", [
+    ('["exponential", "sphericl"]',
+     r"'kriging\.models\[1\]': must be one of exponential, spherical, gaussian, got 'sphericl'"),
+    ("[]", r"'kriging\.models': must name at least one of exponential, spherical, gaussian"),
+    ('["spherical", "spherical"]', r"'kriging\.models': names an entry twice: spherical, spherical"),
+    ('"spherical"', r"'kriging\.models': expected a list of names, got str"),
+    ("[1.0]", r"'kriging\.models\[0\]': expected text, got float 1.0"),
+])
+def test_a_list_of_names_is_checked_name_by_name(tmp_path, value, message):
+    load = _mapping_with_models(tmp_path, value)
+    with pytest.raises(ConfigError, match=message):
+        load()
+
+
+def test_a_list_of_names_reads_as_a_tuple_in_order(tmp_path):
+    assert _mapping_with_models(tmp_path, '["gaussian", "exponential"]')().kriging.models == ("gaussian", "exponential")

@@ -109,8 +109,16 @@ def _check_value(value: Any, where: str, meta: dict, hint: Any) -> Any:
     if origin is tuple:
         (elem, *_rest) = typing.get_args(hint)
         if not isinstance(value, list):
-            raise ConfigError(f"{where}: expected a list of numbers, got {type(value).__name__}")
-        return tuple(_check_number(v, f"{where}[{i}]", meta, elem) for i, v in enumerate(value))
+            what = "names" if elem is str else "numbers"
+            raise ConfigError(f"{where}: expected a list of {what}, got {type(value).__name__}")
+        if elem is str and not value:
+            raise ConfigError(f"{where}: must name at least one of {', '.join(meta['choices'] or ())}")
+        # "file: 'key'" -> "file: 'key[i]'": the element named as the user would index it
+        at = (lambda i: f"{where[:-1]}[{i}]'") if where.endswith("'") else (lambda i: f"{where}[{i}]")
+        items = tuple(_check_value(v, at(i), meta, elem) for i, v in enumerate(value))
+        if elem is str and len(set(items)) < len(items):
+            raise ConfigError(f"{where}: names an entry twice: {', '.join(value)}")
+        return items
     raise TypeError(f"unsupported configuration type {hint!r} at {where}")  # a schema bug, not input
 
 

@@ -78,3 +78,37 @@ def test_grid_orientation_and_extrapolation_mask(data, mapping):
     # the map returns its own values at cell centres
     iy, ix = 3, 4
     assert g.sample(g.x_m[ix], g.y_m[iy]) == g.value[iy, ix]
+
+
+def test_the_preset_lists_the_candidate_models(data, mapping):
+    x, y, z, _ = data
+    only = {name: fit_variogram(x, y, z, dataclasses.replace(mapping.kriging, models=(name,)))
+            for name in ("exponential", "spherical", "gaussian")}
+    assert all(v.name == name for name, v in only.items())
+    every = fit_variogram(x, y, z, dataclasses.replace(mapping.kriging, models=tuple(only)))
+    assert every.r2 == max(v.r2 for v in only.values()) and every.name == max(only, key=lambda n: only[n].r2)
+    assert "gaussian" not in mapping.kriging.models
+
+
+def test_default_models_keep_narrow_lanes_that_the_gaussian_model_smooths_away(mapping):
+    # survey lines 6 m apart sampled every 0.5 m over a smooth field crossed by 3 m wide wheel-track
+    # lanes (the survey twin's zones), mapped from the noise-free values: the Gaussian model takes the
+    # lanes for nugget and smooths them out, the rough-at-origin default keeps them
+    xs = np.arange(0.25, 100.0, 0.5)
+    ys = np.arange(3.0, 60.0, 6.0)
+    px, py = (a.ravel() for a in np.meshgrid(xs, ys))
+    gx, gy = (a.ravel() for a in np.meshgrid(np.arange(0.5, 100.0, 1.0), np.arange(0.5, 60.0, 1.0)))
+    smooth = gs.SRF(gs.Gaussian(dim=2, var=0.08**2, len_scale=20.0), mean=1.5, seed=11)
+    lanes = np.array([25.1, 26.9, 49.1, 50.9, 73.1, 74.9])
+
+    def truth(x, y):
+        d = np.min(np.abs(np.asarray(x)[:, None] - lanes), axis=1)
+        return smooth((x, y)) + 0.08 * np.where(d < 1.5, 0.5 * (1 + np.cos(np.pi * d / 1.5)), 0.0)
+
+    z, want = truth(px, py), truth(gx, gy)
+    rmse = {}
+    for label, models in (("default", mapping.kriging.models), ("gaussian", ("gaussian",))):
+        k = dataclasses.replace(mapping.kriging, models=models)
+        est, _ = krige_points(px, py, z, gx, gy, fit_variogram(px, py, z, k).model, k.neighbours)
+        rmse[label] = float(np.sqrt(np.mean((est - want) ** 2)))
+    assert rmse["default"] < 0.75 * rmse["gaussian"], rmse

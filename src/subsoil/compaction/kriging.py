@@ -1,8 +1,15 @@
 """Ordinary kriging of point values to a grid, with an automatic variogram fit and the kriging variance.
 
 The variogram is estimated with GSTools (``vario_estimate``, on a random subsample for large surveys)
-and fitted with ``CovModel.fit_variogram`` for each candidate model (exponential, Gaussian, spherical,
-each with a nugget); the best coefficient of determination wins.
+and fitted with ``CovModel.fit_variogram`` for each candidate model the preset lists (``[kriging]
+models``: exponential, spherical, Gaussian, each with a nugget); the best coefficient of determination
+wins. The default leaves the Gaussian model out. On survey lines its parabolic start fits the smooth
+along-line lags best, so the r2 choice took it on about half of the twin's fields; it then put the
+narrow features a line crosses (wheel-track lanes a few metres wide) into the nugget (4-7 % of the
+sill against 1 % for the spherical model, on noise-free data) and smoothed them away. Maps kriged
+from the *noise-free* density were 75 % worse with it (0.0177 against 0.0101 Mg m^-3; twice the
+error over the lanes; ``analysis/README.md``). Soil properties are rough at short range: the
+Gaussian model is the exception a user asks for, not the default.
 
 GSTools' ``krige.Ordinary`` solves one global system, which does not scale to a 10^5-point survey, and
 GSTools has no moving neighbourhood. So the kriging itself is a moving-neighbourhood ordinary kriging:
@@ -50,6 +57,8 @@ class KrigingParams:
     variogram_bins: int = param("1", gt=2, doc="lag classes of the empirical variogram")
     variogram_max_lag_fraction: float = param("1", gt=0, le=1, doc="largest lag / diagonal of the survey")
     variogram_sample: int = param("1", gt=10, doc="points subsampled for the empirical variogram")
+    models: tuple[str, ...] = param("", choices=("exponential", "spherical", "gaussian"),
+                                    doc="variogram models to fit; the best-fitting one is kriged with")
     min_nugget_fraction: float = param("1", ge=0, lt=1, doc="least nugget / total sill of a fitted model")
     idw_min_points: int = param("1", gt=0, doc="below this many samples use IDW (with a warning)")
     idw_power: float = param("1", gt=0, doc="inverse-distance exponent")
@@ -90,7 +99,8 @@ def fit_variogram(x_m, y_m, values, params: KrigingParams, *, seed: int = 0) -> 
     if center.size < 3 or var <= 0:
         raise DataError("variogram: too few distinct lags or no variation to fit")
     best = None
-    for name, cls in _CANDIDATES.items():
+    for name in params.models:
+        cls = _CANDIDATES[name]
         model = cls(dim=2, var=var, len_scale=diag / 10, nugget=0.1 * var)
         try:
             model.len_scale_bounds = [diag / 1000, 2 * diag]  # keep the fit away from degenerate ranges

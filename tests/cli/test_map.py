@@ -261,3 +261,25 @@ def test_a_frame_imu_moves_the_wheel_reading_to_the_tine(capsys, tmp_path):
             assert obj["counts"]["before_sensor"] == s.survey.lines * per_line and obj["counts"]["nan_values"] == 0
     assert abs(means["imu"] - means["exact"]) < 5e-4
     assert abs(means["raw"] - means["exact"]) > 5 * abs(means["imu"] - means["exact"])
+
+
+def test_map_says_when_its_sinkage_correction_is_the_largest_uncertainty(capsys, tmp_path):
+    import rasterio  # noqa: PLC0415
+
+    s = small_settings(depth_checks=5, depth_check_sd=0.03)  # five checks read to 3 cm
+    truth = realise_truth(s, rng=np.random.default_rng(11))
+    rec = simulate_records(s, truth, synthetic_lines(s.survey), rng=np.random.default_rng(12), controller_json=None)
+    write_survey_log(tmp_path / "run.sqlite", rec)
+    assert main(["map", str(tmp_path / "run.sqlite"), "--out", str(tmp_path / "m"), "--resolution", "2", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    se, cal = obj["depth_offset_se_m"], obj["depth_calibration_sd"]
+    assert 0.004 < se < 0.03 and 0.02 < cal < 0.3  # 3 cm / sqrt(5), times ~7 Mg m^-3 per m
+    with rasterio.open(obj["outputs"]["geotiff"]) as tif:
+        var = tif.read(2)
+    krige_sd = float(np.sqrt(np.median(var[np.isfinite(var)])))
+    need = int(np.ceil(5 * (cal / krige_sd) ** 2))
+    assert obj["warnings"] == [
+        f"the sinkage correction from 5 depth checks is known to +-{se * 1000:.1f} mm, i.e. +-{cal:.3f} Mg m^-3 "
+        f"on the whole map, more than its median kriging SD ({krige_sd:.3f}): about {need} checks would bring it level"]
+    assert main(["map", str(tmp_path / "run.sqlite"), "--out", str(tmp_path / "m"), "--resolution", "2"]) == 0
+    assert f"+- {se * 1000:.1f} mm (5 depth checks; +-{cal:.3f} Mg m^-3 on the whole map)" in capsys.readouterr().out

@@ -70,6 +70,35 @@ def test_spade_checks_remove_a_sinkage_bias():
     assert bias == pytest.approx(-(0.0111 * (15.6**2 - 15.0**2) / 5.0 + g * 0.006), rel=0.03)
 
 
+def test_the_sinkage_correction_carries_its_standard_error_onto_the_map():
+    # the wheel reads 6 mm too deep everywhere and the checks are read with 4 mm of ruler error: the
+    # correction's standard error is the checks' spread over sqrt(n), and what it puts on the map is
+    # that times d(rho_ref)/dd, which for D = ... + 5 rho + 0.0111 d_cm^2 is -0.0111 * 2 d_cm / 5 per cm
+    # (-44.4 d per m) minus the depth correction's gradient g
+    s = noiseless(small_settings())
+    s = dataclasses.replace(s, survey=dataclasses.replace(s.survey, depth_check_sd=0.004))
+    truth = realise_truth(s, rng=np.random.default_rng(3))
+    lines = synthetic_lines(s.survey, sensor_error=0.006)
+    rec = simulate_records(s, truth, lines, rng=np.random.default_rng(4), controller_json=None)
+    log = records_as_log(rec)
+    smp = process_log(log, MODEL, _proc(s))
+    diffs = []
+    for tc, dc in log.depth_checks:  # the wheel's reading at a check is true + 6 mm: exact here
+        i = int(np.argmin(np.abs(np.asarray(log.cycles["t_s"]) - tc)))
+        diffs.append(log.cycles["depth_true_m"][i] + 0.006 - dc)
+    assert smp.depth_offset_se_m == pytest.approx(np.std(diffs, ddof=1) / np.sqrt(len(diffs)), rel=1e-9)
+    g = s.soil.bulk_density_depth_gradient
+    assert smp.density_per_depth == pytest.approx(-44.4 * np.mean(smp.points["depth_used_m"]) - g, rel=1e-6)
+    assert smp.depth_calibration_sd == pytest.approx(abs(smp.density_per_depth) * smp.depth_offset_se_m)
+    # and it is the slope the map really has: leaving the correction out moves the samples by about
+    # the correction times it (linearised: the model's depth term is quadratic)
+    forced = process_log(log, MODEL, _proc(s), depth_offset_m=0.0)
+    assert len(forced) == len(smp)
+    shift = np.mean(forced.points["bulk_density_ref"] - smp.points["bulk_density_ref"])
+    assert shift == pytest.approx(smp.density_per_depth * smp.depth_offset_m, rel=0.05)
+    assert np.isnan(forced.depth_offset_se_m) and np.isnan(forced.depth_calibration_sd)  # a given offset has none
+
+
 @pytest.fixture()
 def survey_log(tmp_path):
     s = small_settings()

@@ -38,7 +38,23 @@ class MapResult:
 
     def warnings(self) -> list[str]:
         w = [self.samples.warning()] if self.samples.warning() else []
-        return w + list(self.grid.warnings)
+        return w + list(self.grid.warnings) + ([c] if (c := self._calibration_warning()) else [])
+
+    def _calibration_warning(self) -> str | None:
+        """A line when the sinkage correction's uncertainty, the same on every cell, exceeds the map's
+        median kriging standard deviation, with the number of spade checks that would bring it level
+        (its standard error falls as 1/sqrt(n))."""
+        cal_sd, n = self.samples.depth_calibration_sd, self.samples.counts.get("depth_checks", 0)
+        var = self.grid.variance[np.isfinite(self.grid.variance)]
+        if not (np.isfinite(cal_sd) and n and var.size):
+            return None
+        krige_sd = float(np.sqrt(np.median(var)))
+        if not cal_sd > krige_sd > 0:
+            return None
+        need = int(np.ceil(n * (cal_sd / krige_sd) ** 2))
+        return (f"the sinkage correction from {n} depth checks is known to "
+                f"+-{self.samples.depth_offset_se_m * 1000:.1f} mm, i.e. +-{cal_sd:.3f} Mg m^-3 on the whole map, "
+                f"more than its median kriging SD ({krige_sd:.3f}): about {need} checks would bring it level")
 
     def summary(self) -> dict:
         g = self.grid
@@ -47,6 +63,8 @@ class MapResult:
             "points": len(self.samples), "counts": self.samples.counts, "crs": f"EPSG:{self.samples.crs.to_epsg()}",
             "reference_depth_m": self.samples.reference_depth_m, "depth_source": self.samples.depth_source,
             "depth_offset_m": self.samples.depth_offset_m,
+            "depth_offset_se_m": _finite_or_none(self.samples.depth_offset_se_m),
+            "depth_calibration_sd": _finite_or_none(self.samples.depth_calibration_sd),
             "depth_median_length_m": self.samples.depth_median_length_m,
             "depth_method": self.samples.depth_method,
             "model": self.samples.model.to_dict(), "method": g.method,
@@ -58,6 +76,10 @@ class MapResult:
             "calibration": self.calibration.to_dict() if self.calibration else None,
             "warnings": self.warnings(), "outputs": self.outputs,
         }
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def map_samples(samples: Samples, settings: MappingSettings, *, resolution_m: float | None = None,

@@ -71,6 +71,9 @@ class CompactionLog:
     depth_checks: tuple = ()  # (t_s, true tine depth read by a spade check [m])
 
 
+_DEPTH_STEP_M = 1e-3  # numerical step of the depth sensitivity (not a physical quantity)
+
+
 def _fixes_from_rows(t, lat, lon, quality, hdop) -> GnssFixes:
     ok = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & (quality != 0)
     nan = np.full(int(ok.sum()), np.nan)
@@ -135,24 +138,27 @@ def depth_checks_from_events(events) -> tuple:
     return tuple(out)
 
 
-def sinkage_offset(log: CompactionLog, depth_m=None) -> tuple[float, int]:
-    """Mean (measured - checked) depth at the spade checks [m] and the number of checks used.
+def sinkage_offset(log: CompactionLog, depth_m=None) -> tuple[float, int, float]:
+    """Mean (measured - checked) depth at the spade checks [m], the number of checks used, and the
+    mean's standard error [m] (sample SD / sqrt(n); NaN under two checks).
 
     The measured depth of a check is that of the logged cycle nearest in time (``depth_m``, one per
     cycle, instead of the logged ``depth_measured_m`` when given: the filtered depth the map uses, so
     the correction is of that depth). This is the paper's per-field mean correction of the wheel's sinkage.
+    The standard error holds both the ruler's reading error and the depth error of the cycles checked.
     """
     t = np.asarray(log.cycles["t_s"], float)
     d = np.asarray(log.cycles["depth_measured_m"] if depth_m is None else depth_m, float)
     ok = np.isfinite(t) & np.isfinite(d)
     if not log.depth_checks or not ok.any():
-        return 0.0, 0
+        return 0.0, 0, float("nan")
     t, d = t[ok], d[ok]
     diffs = []
     for tc, dc in log.depth_checks:
         i = int(np.argmin(np.abs(t - tc)))
         diffs.append(d[i] - dc)
-    return float(np.mean(diffs)), len(diffs)
+    se = float(np.std(diffs, ddof=1) / np.sqrt(len(diffs))) if len(diffs) >= 2 else float("nan")
+    return float(np.mean(diffs)), len(diffs), se
 
 
 def _track(log: CompactionLog, p: ProcessingParams):
@@ -262,6 +268,14 @@ class Samples:
     depth_offset_m: float = 0.0
     depth_median_length_m: float = 0.0  # running median applied to the measured depth (0: none)
     depth_method: str = ""  # how the measured depth was made (median, moved to the tine), for the user
+    depth_offset_se_m: float = float("nan")  # standard error of the spade-check sinkage correction (NaN: none)
+    density_per_depth: float = float("nan")  # mean d(bulk_density_ref)/d(depth used) [Mg m^-3 per m]
+
+    @property
+    def depth_calibration_sd(self) -> float:
+        """Standard deviation [Mg m^-3] that the sinkage correction's standard error puts on the whole
+        map alike (one error for every sample: kriging cannot average it out); NaN when unknown."""
+        return abs(self.density_per_depth) * self.depth_offset_se_m
 
     def __len__(self) -> int:
         return int(self.points["easting_m"].size)
@@ -318,15 +332,15 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     n_total = cyc["t_s"].size
     measured, depth_how, n_before = (measured_depth(log, p) if depth_source == "measured"
                                      else (cyc["depth_measured_m"], "", 0))
-    offset, n_checks = sinkage_offset(log, measured)
+    offset, n_checks, offset_se = sinkage_offset(log, measured)
     if depth_offset_m is not None:
-        offset, n_checks = float(depth_offset_m), 0
+        offset, n_checks, offset_se = float(depth_offset_m), 0, float("nan")
     elif not n_checks:
         offset = p.depth_offset
     if depth_source == "measured":
         depth = measured - offset
     else:
-        depth, offset, n_checks = cyc["setpoint_depth_m"], 0.0, 0
+        depth, offset, n_checks, offset_se = cyc["setpoint_depth_m"], 0.0, 0, float("nan")
     counts = {"cycles": n_total, "depth_checks": n_checks, "malformed_rows": log.malformed_rows,
               "nmea_malformed": log.fixes.counts.malformed, "nmea_no_fix": log.fixes.counts.no_fix}
     finite = np.isfinite(cyc["t_s"]) & np.isfinite(cyc["draught_n"]) & np.isfinite(cyc["moisture_pct"]) \
@@ -353,10 +367,17 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     d_used = depth[idx]
     rho_at_depth = model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used)
     rho_ref = rho_at_depth - p.depth_gradient * (d_used - d_ref)
+    # how the mapped density moves with the depth used, d(rho_ref)/dd: a sinkage correction wrong by e
+    # moves every sample by about -slope e. Central difference of the inverted model, exact for the
+    # polynomial-in-depth family up to quadratic terms (and to O(h^2) beyond)
+    h = _DEPTH_STEP_M
+    slope = (model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used + h)
+             - model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used - h)) / (2 * h) \
+        - p.depth_gradient
     trim = trim_mask(rho_ref, p.trim_sd)
     counts["trimmed"] = int((~trim).sum())
     idx, e, n, head, qual, hdop = idx[trim], e[trim], n[trim], head[trim], qual[trim], hdop[trim]
-    rho_at_depth, rho_ref, d_used = rho_at_depth[trim], rho_ref[trim], d_used[trim]
+    rho_at_depth, rho_ref, d_used, slope = rho_at_depth[trim], rho_ref[trim], d_used[trim], slope[trim]
     window = thin_windows(e, n, p.thin_spacing, _track_ids(cyc["t_s"][idx], p.max_gnss_gap))
     lat, lon = from_utm(e, n, place.crs)
     points = {"easting_m": e, "northing_m": n, "lat_deg": lat, "lon_deg": lon}
@@ -368,4 +389,6 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     counts["mapped"] = int(idx.size)
     counts["windows"] = int(window.max()) + 1 if window.size else 0
     median_m = p.depth_median_length if depth_source == "measured" else 0.0
-    return Samples(points, place.crs, counts, d_ref, depth_source, model, offset, median_m, depth_how)
+    per_depth = float(np.mean(slope[np.isfinite(slope)])) if np.isfinite(slope).any() else float("nan")
+    return Samples(points, place.crs, counts, d_ref, depth_source, model, offset, median_m, depth_how,
+                   offset_se, per_depth)

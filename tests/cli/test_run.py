@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 import pytest
 
 from subsoil.cli import main
@@ -187,3 +189,19 @@ def test_ctrl_c_stops_commanding_and_closes_the_log(tmp_path):
         n = len(r)
     assert n == summary["cycles"]  # every cycle reached the file: closed cleanly, nothing lost
     assert events[-1]["kind"] == "stop" and json.loads(events[-1]["detail"]) == {"interrupted": True}
+
+
+def test_a_sim_run_logs_a_frame_imu_that_the_map_uses(tmp_path, capsys):
+    # 40 s at 0.5 m/s: 20 m of one line, enough samples to krige; the map moves the wheel's reading
+    # to the tine with the logged IMU, as it does on a survey log
+    path = tmp_path / "sim.sqlite"
+    assert main(["run", "--fast", "--duration", "40", "--seed", "5", "--controller", "pidf", "--log", str(path)]) == 0
+    with RunLogReader(path) as r:
+        c = r.cycles()
+    assert c["frame_pitch_rad"].size == 1200 and np.isfinite(c["frame_pitch_rad"]).all()
+    assert np.isfinite(c["frame_heave_m"]).all()
+    capsys.readouterr()
+    assert main(["map", str(path), "--out", str(tmp_path / "m"), "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert "moved 0.5 m back to the tine with the frame IMU" in obj["depth_method"]
+    assert obj["counts"]["before_sensor"] == 30  # the first 0.5 m at 0.5 m/s and 30 Hz: 1 s

@@ -41,10 +41,10 @@ class PI:
         return np.clip(5.0 + self.kp * e + self.i, 0.0, 10.0)
 
 
-def sim_run(tmp_path, seconds=6.0, seed=11, controller=None):
+def sim_run(tmp_path, seconds=6.0, seed=11, controller=None, imu=None, imu_seed=5):
     twin = Twin(MACHINE, load_field("field-a"), speed_m_s=RT.sim.speed, length_m=RT.sim.speed * (seconds + 0.1),
                 seed=seed, setpoint_depth_m=SP)
-    backend = SimBackend(twin, 1 / RATE)
+    backend = SimBackend(twin, 1 / RATE, imu=imu, imu_rng=np.random.default_rng(imu_seed))
     conv = backend.conversion()
     path = tmp_path / "sim.sqlite"
     clock = VirtualClock()
@@ -144,3 +144,47 @@ def test_no_false_alarms_on_the_twins_fields(field, speed_m_s):
                        rate_hz=RATE, setpoint_m=SP, clock=clock, sleep=clock.sleep)
     stats = loop.run(duration_s=seconds)
     assert stats.cycles == 300 and stats.faults == [], stats.faults
+
+
+def test_sim_frame_imu_is_the_twins_frame_plus_the_imu_errors(tmp_path):
+    # the frame IMU the sim backend reports is the twin's frame pitch and the tine's height since the
+    # start, plus one line of the IMU error model drawn up front: exactly, cycle by cycle
+    from subsoil.sensors.imu import draw_frame_imu_errors
+
+    errors = RT.sim.imu_errors()
+    path, stats, seen = sim_run(tmp_path, seconds=3.0, imu=errors, imu_seed=5)
+    with RunLogReader(path) as r:
+        c = r.cycles()
+    n = int(np.ceil(RT.sim.speed * 3.1 / RT.sim.speed * RATE)) + 2
+    pitch_err, heave_err = draw_frame_imu_errors(errors, 1, n, 1 / RATE, np.random.default_rng(5))
+    readings = seen[:-1]  # seen[k] holds the readings cycle k + 1 acted on
+    pitch = np.array([float(r.frame_pitch_rad[0]) for r in readings])
+    y = np.array([float(r.tine_height_m[0]) for r in readings])
+    k = np.arange(1, stats.cycles)
+    np.testing.assert_allclose(c["frame_pitch_rad"][1:], pitch + pitch_err[0, k], rtol=0, atol=1e-15)
+    assert c["frame_heave_m"][0] == heave_err[0, 0]  # the heave's zero is the first cycle's tine height
+    offset = c["frame_heave_m"][1:] - heave_err[0, k] - y  # = minus that first height, on every cycle
+    np.testing.assert_allclose(offset, offset[0], rtol=0, atol=1e-15)
+    assert offset[0] == pytest.approx(-y[0], abs=0.01)
+    assert np.std(c["frame_pitch_rad"] - np.r_[c["frame_pitch_rad"][0], pitch]) > 0  # the errors are there
+
+
+def test_a_replay_replays_the_frame_imu(tmp_path):
+    path, _, _ = sim_run(tmp_path, seconds=2.0, imu=RT.sim.imu_errors())
+    replay = ReplayBackend(path)
+    clock = VirtualClock()
+    with RunLogWriter(tmp_path / "again.sqlite", meta={"rate_hz": RATE}, commit_interval_s=0.2) as log:
+        ControlLoop(replay, PI(), replay.conversion(), SafetySupervisor(RT.safety, hold_command_v=5.0),
+                    rate_hz=RATE, setpoint_m=SP, log=log, clock=clock, sleep=clock.sleep).run()
+    with RunLogReader(path) as a, RunLogReader(tmp_path / "again.sqlite") as b:
+        ca, cb = a.cycles(), b.cycles()
+    assert np.all(np.isfinite(ca["frame_pitch_rad"]))
+    for k in ("frame_pitch_rad", "frame_heave_m"):
+        np.testing.assert_array_equal(cb[k], ca[k])
+
+
+def test_without_an_imu_the_sim_log_has_none(tmp_path):
+    path, _, _ = sim_run(tmp_path, seconds=1.0)
+    with RunLogReader(path) as r:
+        c = r.cycles()
+    assert np.all(np.isnan(c["frame_pitch_rad"])) and np.all(np.isnan(c["frame_heave_m"]))

@@ -32,6 +32,7 @@ from scipy.interpolate import RegularGridInterpolator
 from ..config import build, param
 from ..errors import DataError
 from ..plant.soil import SoilParams, draught_n, realise_soil_grid
+from ..sensors.imu import FrameImuErrors, draw_frame_imu_errors
 from .georef import from_utm, to_utm, utm_crs
 from .nmea import format_gga, format_rmc
 from .settings import read_compaction_preset
@@ -321,16 +322,13 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
 
 
 def _frame_imu(sv: SurveyParams, lines: LineRecords, dt: float, rng: np.random.Generator) -> dict:
-    """What a frame IMU above the tine logs: pitch with white noise and one mounting error, and heave
-    (vertical displacement, zero at each line's start) with white noise and a drift rate per line.
-    Drawn after every other logger noise, so adding the IMU left those draws as they were."""
+    """What a frame IMU above the tine logs (:mod:`subsoil.sensors.imu`), heave zero at each line's
+    start. Drawn after every other logger noise, so adding the IMU left those draws as they were."""
     n_lines, n = lines.frame_pitch_rad.shape
-    t = np.arange(n) * dt
-    mount = sv.imu_pitch_bias_sd * rng.standard_normal()
-    drift = sv.imu_heave_drift_sd * rng.standard_normal((n_lines, 1))
-    pitch = lines.frame_pitch_rad + mount + sv.imu_pitch_noise * rng.standard_normal((n_lines, n))
-    heave = (lines.tine_height_m - lines.tine_height_m[:, :1] + drift * t
-             + sv.imu_heave_noise * rng.standard_normal((n_lines, n)))
+    errors = FrameImuErrors(sv.imu_pitch_noise, sv.imu_pitch_bias_sd, sv.imu_heave_noise, sv.imu_heave_drift_sd)
+    pitch_err, heave_err = draw_frame_imu_errors(errors, n_lines, n, dt, rng)
+    pitch = lines.frame_pitch_rad + pitch_err
+    heave = lines.tine_height_m - lines.tine_height_m[:, :1] + heave_err
     return {"frame_pitch_rad": pitch.ravel(), "frame_heave_m": heave.ravel()}
 
 

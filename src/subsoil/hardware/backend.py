@@ -27,6 +27,10 @@ class SensorFrame:
     ``age_s`` is how old the newest sensor sample is (s) — the watchdog's input. ``saturated`` is the
     hitch's own limit report (anti-windup). ``hitch_fault`` is a reason text when the hitch channel
     itself failed (e.g. status older than the timeout on ISOBUS): the loop must not command then.
+
+    ``frame_pitch_rad`` and ``frame_heave_m`` are a frame IMU's pitch (positive when points ahead of
+    the tine rise) and vertical displacement (any zero), when the machine has one
+    (:mod:`subsoil.sensors.imu`); they are logged so the map can move the wheel's reading to the tine.
     """
 
     t_s: float
@@ -40,6 +44,8 @@ class SensorFrame:
     saturated: bool = False
     hitch_fault: str | None = None
     age_s: float = 0.0
+    frame_pitch_rad: float = NAN
+    frame_heave_m: float = NAN
     nmea: tuple[str, ...] = field(default_factory=tuple)
 
 

@@ -247,7 +247,7 @@ class ControlLoop:
                   depth_true_m=frame.depth_true_m, lvdt_v=frame.lvdt_v, ultrasonic_m=frame.ultrasonic_m,
                   command_v=command, hitch_status_pct=frame.hitch_status_pct, draught_n=frame.draught_n,
                   moisture_pct=frame.moisture_pct, speed_m_s=frame.speed_m_s, saturated=int(frame.saturated),
-                  fault=verdict.fault_text)
+                  frame_pitch_rad=frame.frame_pitch_rad, frame_heave_m=frame.frame_heave_m, fault=verdict.fault_text)
 
     # --- the loop -----------------------------------------------------------------------------
     def run(self, *, duration_s: float | None = None, cycles: int | None = None) -> LoopStats:

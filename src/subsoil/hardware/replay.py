@@ -1,7 +1,7 @@
 """The ``replay`` backend: a recorded run log fed back to the loop, to try another controller offline.
 
-Each cycle returns the logged sensor readings (LVDT, ultrasonic, draught, moisture, speed, hitch
-status and limit flag, truth where the log has it) at the logged time; the conversion is rebuilt from
+Each cycle returns the logged sensor readings (LVDT, ultrasonic, draught, moisture, speed, frame IMU,
+hitch status and limit flag, truth where the log has it) at the logged time; the conversion is rebuilt from
 the log's metadata, so the same controller sees bit-identical depths and makes bit-identical
 commands. The commands a replay makes are kept in :attr:`ReplayBackend.commands` (they act on
 nothing: a log cannot know how the machine would have answered a different command). Hitch-channel
@@ -85,7 +85,8 @@ class ReplayBackend:
                            moisture_pct=val("moisture_pct"), speed_m_s=val("speed_m_s"),
                            depth_true_m=val("depth_true_m"), hitch_status_pct=val("hitch_status_pct"),
                            saturated=bool(sat == 1) if math.isfinite(sat) else False,
-                           hitch_fault=self._hitch_fault_at(t))
+                           hitch_fault=self._hitch_fault_at(t), frame_pitch_rad=val("frame_pitch_rad"),
+                           frame_heave_m=val("frame_heave_m"))
 
     def write(self, command_v: float | None) -> None:
         if self.k < self.n:

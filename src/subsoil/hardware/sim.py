@@ -7,7 +7,10 @@ the simulator's controller path does. The twin has no hitch status: ``saturated`
 the hitch sits on an end stop. The pass ends (``StopIteration``) when the tine reaches its length.
 With a :class:`SimGnss` the backend also emits NMEA GGA and RMC sentences of the tine's position on a
 straight pass (the antenna offset is not modelled), so a sim log exports to a GeoPackage like a
-survey log does.
+survey log does. With :class:`~subsoil.sensors.imu.FrameImuErrors` it reports a frame IMU too: the
+twin's frame pitch and the tine's height since the start, with the IMU's errors (one line of
+:func:`~subsoil.sensors.imu.draw_frame_imu_errors`, drawn for the whole pass up front), so
+``subsoil map`` can move the wheel's reading to the tine on a sim log as on a survey log.
 """
 
 from __future__ import annotations
@@ -83,7 +86,8 @@ class SimBackend:
 
     name = "sim"
 
-    def __init__(self, twin, period_s: float, *, gnss: SimGnss | None = None) -> None:
+    def __init__(self, twin, period_s: float, *, gnss: SimGnss | None = None, imu=None,
+                 imu_rng: np.random.Generator | None = None) -> None:
         if twin.batch != 1:
             raise ValueError("the sim backend drives one field (batch=1)")
         steps = period_s / twin.dt
@@ -99,6 +103,14 @@ class SimBackend:
         self._v_min, self._v_max = hp.v_min, hp.v_max
         self.gnss = gnss
         self.closed = False
+        self._imu = None
+        if imu is not None:
+            from ..sensors.imu import draw_frame_imu_errors  # noqa: PLC0415
+
+            # one reading per control period for the whole pass (and the cycle the tine passes its end)
+            n = int(math.ceil(twin.length / twin.speed / self.period_s)) + 2
+            pitch, heave = draw_frame_imu_errors(imu, 1, n, self.period_s, imu_rng or np.random.default_rng())
+            self._imu = (pitch[0], heave[0], float(self._readings.tine_height_m[0]))
 
     def conversion(self) -> DepthConversion:
         """Volts -> depth with the twin's calibration and wheel geometry."""
@@ -112,10 +124,16 @@ class SimBackend:
         at_stop = pos <= self._v_min or pos >= self._v_max
         x0 = float(r.x_m[0]) - self.twin.speed * float(r.t_s)  # constant speed: x(t) = x0 + v t
         nmea = () if self.gnss is None else self.gnss.sentences(float(r.t_s), lambda t: x0 + self.twin.speed * t)
+        imu = {}
+        if self._imu is not None:
+            pitch_err, heave_err, y0 = self._imu
+            k = min(int(round(float(r.t_s) / self.period_s)), pitch_err.size - 1)
+            imu = {"frame_pitch_rad": float(r.frame_pitch_rad[0]) + pitch_err[k],
+                   "frame_heave_m": float(r.tine_height_m[0]) - y0 + heave_err[k]}
         return SensorFrame(t_s=float(r.t_s), lvdt_v=float(r.lvdt_v[0]), ultrasonic_m=float(r.ultrasonic_m[0]),
                            draught_n=float(r.draught_n[0]), moisture_pct=float(r.moisture_pct[0]),
                            speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]), saturated=at_stop,
-                           nmea=nmea)
+                           nmea=nmea, **imu)
 
     def write(self, command_v: float | None) -> None:
         if self.closed:

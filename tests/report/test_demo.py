@@ -15,14 +15,14 @@ SEED = 5
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo")
-    return out, run_demo(out, runs=2, seed=SEED, progress=lambda line: None)
+    return out, run_demo(out, runs=2, seed=SEED, survey_fields=1, progress=lambda line: None)
 
 
 def test_report_sections_and_figures_exist(demo):
     out, result = demo
     text = result.report.read_text()
     for heading in ("## 1. The machine model", "## 2. Identification", "## 3. Controllers", "## 4. Field trials",
-                    "## 5. Where the twin and the paper part"):
+                    "## 5. Where the twin and the paper part", "## 6. The compaction map"):
         assert heading in text
     for png in ("model_bode.png", "identification.png", "field-a_ranges.png", "field-b_pidf_pass.png"):
         assert (out / png).stat().st_size > 10_000
@@ -61,3 +61,18 @@ def test_section_5_quotes_this_runs_figures(demo):
     as_calibrated = next(iter(table.values()))
     high = as_calibrated["none"]["range_high_m"]["measured"]["median"]
     assert f"varies by {1e3 * high:.1f} mm beyond 1.1 Hz" in result.report.read_text()
+
+
+def test_section_6_maps_the_survey_and_quotes_its_errors(demo):
+    out, result = demo
+    text = result.report.read_text()
+    m = result.summary["survey"]
+    for case in ("depth_ignored", "depth_corrected", "controlled", "noise_free"):
+        r = m[case]
+        assert f"{r['mean']:.4f} ({r['min']:.4f}–{r['max']:.4f})" in text
+    assert f"{m['controlled']['mean'] / m['noise_free']['mean']:.2f} times the noise-free one" in text
+    assert m["controlled"]["mean"] < m["depth_corrected"]["mean"] < m["depth_ignored"]["mean"]
+    assert "![survey](survey/compare.png)" in text and (out / "survey" / "compare.png").stat().st_size > 10_000
+    for case in ("depth_ignored", "depth_corrected", "controlled"):
+        assert (out / "survey" / case / "bulk_density.tif").exists()
+    assert (out / "survey" / "survey-controlled.sqlite").exists()

@@ -24,10 +24,18 @@ def plot_compare(path: str | Path, truth, grids: dict[str, MapGrid], rmse: dict,
 
     cases = [c for c in _TITLES if c in grids]
     lo, hi = np.nanpercentile(truth.bulk_density_ref, [1, 99])
-    fig, axes = plt.subplots(1 + len(cases), 1, figsize=(8, 2.3 * (1 + len(cases))), dpi=110, sharex=True,
-                             layout="constrained")
-    axes = np.atleast_1d(axes)
     extent = (truth.x_m[0], truth.x_m[-1], truth.y_m[0], truth.y_m[-1])
+    # two panels a row, each as wide as it needs for the field's own aspect (equal metres on both axes)
+    panels = 1 + len(cases)
+    ncols = min(2, panels)
+    nrows = -(-panels // ncols)
+    aspect = (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-9)
+    panel_in = 4.6
+    fig, grid = plt.subplots(nrows, ncols, figsize=(ncols * panel_in + 1.3, nrows * (panel_in * aspect + 0.8)),
+                             dpi=110, squeeze=False, layout="constrained")
+    for ax in grid.ravel()[panels:]:
+        ax.set_axis_off()
+    axes = grid.ravel()[:panels]
     im = axes[0].imshow(truth.bulk_density_ref, origin="lower", extent=extent, vmin=lo, vmax=hi, cmap="viridis")
     axes[0].set_title(f"true dry bulk density at {reference_depth_m * 100:.0f} cm", fontsize=9)
     for ax, case in zip(axes[1:], cases):
@@ -38,10 +46,12 @@ def plot_compare(path: str | Path, truth, grids: dict[str, MapGrid], rmse: dict,
         ax.imshow(g.value, origin="upper", extent=ext, vmin=lo, vmax=hi, cmap="viridis")
         ax.set_title(f"{_TITLES[case]}: RMSE {rmse[case]:.3f} Mg m$^{{-3}}$", fontsize=9)
     for ax in axes:
-        ax.set_ylabel("y [m]")
         ax.set_xlim(extent[0], extent[1])
         ax.set_ylim(extent[2], extent[3])
-    axes[-1].set_xlabel("x along the survey lines [m]")
+    for ax in grid[:, 0]:
+        ax.set_ylabel("y [m]")
+    for ax in grid[-1, :]:
+        ax.set_xlabel("x along the survey lines [m]")
     cb = fig.colorbar(im, ax=list(axes), shrink=0.6, aspect=30)
     cb.set_label("dry bulk density [Mg m$^{-3}$]")
     if note:

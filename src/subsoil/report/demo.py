@@ -6,7 +6,9 @@
 4. the paper's field trials (field A at 0.5 m/s, field B at 6 km/h), every controller on the same
    random fields, medians and 10-90 % spreads beside the paper's figures, each judged against its
    acceptance bounds;
-5. field A again with the stalks flattened and/or the wheel beside the tine: where twin and paper part.
+5. field A again with the stalks flattened and/or the wheel beside the tine: where twin and paper part;
+6. the compaction survey and its maps in the paper's three cases (no control with the depth ignored
+   or used, PIDF control) beside a map of the noise-free density: what the depth control is for.
 
 One function per section; ``run_demo`` strings them together.
 """
@@ -30,6 +32,7 @@ from ..sim.trials import fresh_seed, run_trials
 __all__ = ["run_demo", "DemoResult"]
 
 DESIGNED = ("p", "lead", "pid", "pidf")
+SURVEY_FIELDS = 3  # random fields of the demo's survey (each is 10 lines of 100 m, twice: ~7 s a field)
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ class _Run:
 
 
 def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | None = None, seed: int | None = None,
-             progress=print) -> DemoResult:
+             survey_fields: int = SURVEY_FIELDS, progress=print) -> DemoResult:
     """Run the whole chain; write ``out/report.md`` with its figures and JSON files; return a summary."""
     started = time.monotonic()
     out = Path(out)
@@ -89,6 +92,7 @@ def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | N
     for name, trial in load_paper_trials().items():
         md += _trial_section(run, name, trial, controllers, ident)
     md += _sensitivity(run, controllers)
+    md += _survey_section(run, survey_fields)
     elapsed = time.monotonic() - started
     md += [f"_Run time {elapsed:.0f} s._", ""]
     report = out / "report.md"
@@ -304,3 +308,55 @@ def _sensitivity(run: _Run, controllers: dict) -> list[str]:
                  for v in labels]
         md.append(f"| {k} | " + " | ".join(cells) + " |")
     return md + [""]
+
+
+def _survey_section(run: _Run, fields: int) -> list[str]:
+    """The compaction survey of ``fields`` random fields in the paper's three cases, mapped, beside a
+    map kriged from the true density at the same samples; the first field's products are kept."""
+    from ..compaction.model import load_draught_model
+    from ..compaction.settings import load_mapping_settings
+    from ..compaction.study import run_study, summarise
+    from ..compaction.survey import load_survey_settings
+    from ..controllers.factory import from_json
+
+    run.progress(f"      the compaction survey: {fields} random fields, three cases, mapped")
+    s, mapping, model = load_survey_settings(), load_mapping_settings(), load_draught_model()
+    pidf = json.loads((run.out / "controllers" / "pidf.json").read_text())  # section 3's design, fresh state
+    results = run_study(s, mapping, model, seed=run.seed, fields=fields, controller=from_json(pidf),
+                        controller_json=pidf, out_dir=run.out / "survey", machine=run.machine)
+    m = summarise(results)
+    run.summary["survey"] = m
+    sv, p = s.survey, mapping.processing
+    rows = (("depth_ignored", "(a) no control, depth ignored"), ("depth_corrected", "(b) no control, measured depth used"),
+            ("controlled", "(c) PIDF control, measured depth used"), ("noise_free", "noise-free density at the samples of (c)"))
+
+    def rmse(case):
+        r = m[case]
+        return f"{r['mean']:.4f} ({r['min']:.4f}–{r['max']:.4f})"
+
+    def depth(case):
+        r = m["depth_error_m"].get(case)
+        return f"{_mm(r['mean'])}" if r else "–"
+
+    ratio = m["controlled"]["mean"] / m["noise_free"]["mean"]
+    figure = Path(results[0].outputs["compare_png"]).relative_to(run.out)
+    ordered = round(m["ordered_fraction"] * len(results))
+    md = ["## 6. The compaction map: what the depth control is for", "",
+          f"A survey of {fields} random fields of {sv.field_length:g} m x {sv.field_width:g} m ({sv.lines} lines "
+          f"{sv.line_spacing:g} m apart at {sv.speed:g} m/s, logged at {sv.log_rate:g} Hz; soil truth from "
+          f"`presets/compaction/survey.toml`, terrain of {sv.field_preset}), bulk density mapped at "
+          f"{100 * p.reference_depth:.0f} cm from draught, depth and moisture with the **illustrative** draught "
+          "model (the paper's coefficients were lost; calibrate against cores before real use). The three cases "
+          "drive the same fields with the same logger noise. The last row is a map kriged from the true density "
+          "at the samples of (c): the error of sampling and interpolation alone. RMSE of the map against the "
+          "true density at the reference depth in Mg m^-3, mean over the fields (min–max); depth error: RMS "
+          "of the depth the map used minus the true tine depth, mm.", "",
+          "| case | map RMSE | depth error |", "|---|---|---|"]
+    md += [f"| {label} | {rmse(case)} | {depth(case) if case != 'noise_free' else '–'} |" for case, label in rows]
+    md += ["", f"(c) < (b) < (a) on {ordered} of {len(results)} fields. The controlled map is {ratio:.2f} times "
+           "the noise-free one; issue #6 asked for 1.5, and `analysis/README.md` (map_error_budget.py) shows "
+           "which sensor errors keep it above that. Field 0, the true density and the three maps:", "", f"![survey]({figure.as_posix()})", "",
+           "Its run logs (`survey/survey-*.sqlite`) and map products (GeoPackage, GeoTIFF, PNG, CSV per case, "
+           f"under `{figure.parent.as_posix()}/`) open in QGIS; `subsoil map survey/survey-controlled.sqlite` "
+           "(from the report folder) maps a log again.", ""]
+    return md

@@ -9,7 +9,8 @@ from subsoil.cli import main
 
 @pytest.mark.parametrize("argv, message", [
     (["--trial", "field-z"], "unknown trial 'field-z' (available: field-a, field-b)"),
-    (["--runs", "0"], "--runs and --max-evaluations must be at least 1"),
+    (["--runs", "0"], "--runs must be >= 1, got 0"),
+    (["--max-evaluations", "0"], "--max-evaluations must be >= 1, got 0"),
     (["--preset", "tractor-x"], "unknown machine preset 'tractor-x' (available: nh8160-subsoiler)"),
     (["--out", "{tmp}"], "{tmp}: is a directory, expected a field preset file name (.toml)"),
     (["--out", "{tmp}/no/f.toml"], "{tmp}/no/f.toml: {tmp}/no is not an existing folder"),

@@ -60,7 +60,7 @@ def test_p_takes_its_damping_from_an_overshoot_and_refuses_a_settling_time(capsy
     ("argv", "message"),
     [
         (["--plant", "missing.json"], "subsoil design: error: missing.json: no such model file"),
-        (["--settling-time", "-1"], "subsoil design: error: --settling-time must be a positive number, got -1"),
+        (["--settling-time", "-1"], "subsoil design: error: --settling-time must be > 0 s, got -1"),
         (["--overshoot", "0"], "subsoil design: error: overshoot must be between 0 and 100 %, got 0"),
         (["--zeta", "1.5"], "subsoil design: error: zeta must be between 0 and 1 (an underdamped design point), got 1.5"),
         (["--plot", "locus"], "subsoil design: error: argument --plot: locus: figure file name has no extension; "

@@ -97,7 +97,7 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["run", "--rate", "-1"], "subsoil run: error: --rate must be a positive number of Hz, got -1"),
+    (["run", "--rate", "-1"], "subsoil run: error: --rate must be > 0 Hz, got -1"),
     (["run", "--backend", "replay"], "subsoil run: error: --backend replay needs --replay LOG"),
     (["run", "--controller", "/nonexistent/ctrl.json", "--fast"],
      "subsoil run: error: --controller: '/nonexistent/ctrl.json' is neither none, p, lead, pid, pidf nor a "

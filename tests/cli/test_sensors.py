@@ -38,8 +38,8 @@ def test_human_table(capsys):
     "argv, message",
     [
         (["--lines", "0"], "subsoil sensors: error: --lines must be >= 1, got 0"),
-        (["--speed", "-1"], "subsoil sensors: error: --speed must be > 0, got -1"),
-        (["--length", "nan"], "subsoil sensors: error: --length must be > 0, got nan"),
+        (["--speed", "-1"], "subsoil sensors: error: --speed must be > 0 m/s, got -1"),
+        (["--length", "nan"], "subsoil sensors: error: --length must be > 0 m, got nan"),
         (["--surface", "mars"], "subsoil sensors: error: unknown field preset 'mars' (available: asphalt, field-a, field-b, soil-road)"),
         (["--surface", "/nonexistent/f.toml"], "subsoil sensors: error: /nonexistent/f.toml: no such field preset file"),
         (["--seed", "-3"], "subsoil sensors: error: argument --seed: must be between 0 and 4294967295, got -3"),

@@ -7,9 +7,9 @@ from subsoil.cli import main
 
 @pytest.mark.parametrize("args, message", [
     (["--field", "moon"], "unknown field preset 'moon'"),
-    (["--speed", "-0.5"], "--speed must be a positive speed in m/s, got -0.5"),
-    (["--runs", "0"], "--runs must be at least 1, got 0"),
-    (["--length", "nan"], "--length must be a positive length in m, got nan"),
+    (["--speed", "-0.5"], "--speed must be > 0 m/s, got -0.5"),
+    (["--runs", "0"], "--runs must be >= 1, got 0"),
+    (["--length", "nan"], "--length must be > 0 m, got nan"),
     (["--length", "2", "--runs", "1"], "pass too short: 4.0 s of driving, the first 5 s are not scored"),
     (["--controller", "fuzzy"], "--controller: 'fuzzy' is neither none, p, lead, pid, pidf nor a controller JSON file"),
     (["--controller", "none", "--plant", "hitch.json"],

@@ -9,7 +9,7 @@ import sys
 from ..lti import to_jsonable
 
 __all__ = ["emit", "add_json", "add_preset", "to_jsonable", "progress", "figure_file", "seed_number",
-           "check_outputs"]
+           "check_outputs", "check_positive", "check_at_least"]
 
 
 def add_json(parser) -> None:
@@ -37,6 +37,28 @@ def seed_number(text: str) -> int:
     if not 0 <= value < 2**32:
         raise argparse.ArgumentTypeError(f"must be between 0 and {2**32 - 1}, got {value}")
     return value
+
+
+def check_positive(option: str, value: float | None, unit: str = "", *, error: type | None = None) -> None:
+    """Refuse a command-line number that must be > 0 (NaN and infinity too); ``None`` is "not given".
+
+    The one message of every command: ``--speed must be > 0 m/s, got -0.5``. ``error`` is the
+    :mod:`subsoil.errors` class to raise (default :class:`DataError`; a design spec raises SpecError).
+    """
+    import math  # noqa: PLC0415
+
+    from ..errors import DataError  # noqa: PLC0415
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise (error or DataError)(f"{option} must be > 0{' ' + unit if unit else ''}, got {value:g}")
+
+
+def check_at_least(option: str, value: int | None, least: int, *, error: type | None = None) -> None:
+    """Refuse a whole-number option below ``least`` (``None`` is "not given"): ``--runs must be >= 1, got 0``."""
+    from ..errors import DataError  # noqa: PLC0415
+
+    if value is not None and value < least:
+        raise (error or DataError)(f"{option} must be >= {least}, got {value}")
 
 
 def check_outputs(inputs: dict[str, str | None], outputs: dict[str, str | None]) -> None:

@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 
 from ..errors import DataError, SpecError
-from ._common import add_json, add_preset, emit, progress, seed_number
+from ._common import add_json, add_preset, check_at_least, check_positive, emit, progress, seed_number
 from ._controllers import DESIGN_TYPES
 from .trial import check_trial_args
 
@@ -58,8 +58,7 @@ def _types(text: str) -> list[str]:
 
 
 def _check_specs(settling_time, overshoot) -> None:
-    if settling_time is not None and not (math.isfinite(settling_time) and settling_time > 0):
-        raise SpecError(f"--settling-time must be a positive time in s, got {settling_time:g}")
+    check_positive("--settling-time", settling_time, "s", error=SpecError)
     if overshoot is not None and not (math.isfinite(overshoot) and 0 < overshoot < 100):
         raise SpecError(f"--overshoot must lie between 0 and 100 %, got {overshoot:g}")
 
@@ -97,8 +96,7 @@ def run(args) -> int:
     _check_specs(args.settling_time, args.overshoot)
     settings = load_sim_settings()
     check_trial_args(args.speed, args.length, args.runs, settings.settle_time)
-    if args.periods is not None and args.periods < 2:
-        raise DataError(f"--periods must be at least 2, got {args.periods}")
+    check_at_least("--periods", args.periods, 2)
     if Path(args.out).exists() and not Path(args.out).is_dir():
         raise DataError(f"--out: {args.out} is a file, not a folder")
     limits = load_autotune_limits(args.autotune_preset)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import add_json, add_preset, emit, progress, seed_number
+from ._common import add_json, add_preset, check_at_least, emit, progress, seed_number
 
 
 def register(sub) -> None:
@@ -51,8 +51,8 @@ def run(args) -> int:
     trials = load_paper_trials()
     if args.trial not in trials:
         raise DataError(f"unknown trial {args.trial!r} (available: {', '.join(trials)})")
-    if args.runs < 1 or args.max_evaluations < 1:
-        raise DataError("--runs and --max-evaluations must be at least 1")
+    check_at_least("--runs", args.runs, 1)
+    check_at_least("--max-evaluations", args.max_evaluations, 1)
     if args.out:
         _check_out(Path(args.out))  # before the fit, which takes minutes
     trial = trials[args.trial]

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ._common import add_json, add_preset, emit, progress, seed_number
+from ._common import add_json, add_preset, check_at_least, emit, progress, seed_number
 
 
 def register(sub) -> None:
@@ -16,11 +16,9 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..errors import DataError
     from ..report.demo import run_demo
 
-    if args.runs is not None and args.runs < 1:
-        raise DataError(f"--runs must be at least 1, got {args.runs}")
+    check_at_least("--runs", args.runs, 1)
     last = {}
 
     def show(message: str) -> None:

@@ -10,7 +10,7 @@ from ..design.defaults import load_design_defaults
 from ..design.specs import zeta_from_overshoot
 from ..errors import SpecError
 from ..machine import load_machine
-from ._common import add_json, add_preset, check_outputs, emit, figure_file, progress
+from ._common import add_json, add_preset, check_outputs, check_positive, emit, figure_file, progress
 
 __all__ = ["register", "run"]
 
@@ -38,11 +38,6 @@ def register(sub) -> None:
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)
-
-
-def _positive(value, name: str) -> None:
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise SpecError(f"{name} must be a positive number, got {value:g}")
 
 
 def _fmt(x, unit: str = "", digits: int = 4) -> str:
@@ -84,9 +79,9 @@ def _text(obj: dict) -> str:
 
 def run(args) -> int:
     dd = load_design_defaults(args.design_preset)
-    for value, name in ((args.settling_time, "--settling-time"), (args.fs, "--fs"),
-                        (args.filter_time, "--filter-time")):
-        _positive(value, name)
+    for value, name, unit in ((args.settling_time, "--settling-time", "s"), (args.fs, "--fs", "Hz"),
+                              (args.filter_time, "--filter-time", "s")):
+        check_positive(name, value, unit, error=SpecError)
     check_outputs({"--plant": args.plant, "--preset": args.preset, "--design-preset": args.design_preset},
                   {"--out": args.out, "--plot": args.plot})
     machine = load_machine(args.preset)

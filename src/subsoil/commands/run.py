@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import ConfigError, DataError, SpecError
 from ..lti import read_json
-from ._common import add_json, add_preset, emit, progress, seed_number
+from ._common import add_json, add_preset, check_positive, emit, progress, seed_number
 
 BACKENDS = ("sim", "isobus", "replay")
 INTERFACES = ("virtual", "socketcan")
@@ -90,11 +90,6 @@ def _build_controller(obj: dict | None, machine, rate_hz: float):
     return from_json(obj)
 
 
-def _check_number(value: float | None, name: str, unit: str) -> None:
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise ConfigError(f"--{name} must be a positive number of {unit}, got {value:g}")
-
-
 def _default_log() -> str:
     return f"subsoil-run-{_dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%dT%H%M%SZ')}.sqlite"
 
@@ -156,7 +151,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
 
     for value, name, unit in ((args.rate, "rate", "Hz"), (args.duration, "duration", "s"),
                               (args.setpoint, "setpoint", "m"), (args.speed, "speed", "m/s")):
-        _check_number(value, name, unit)
+        check_positive(f"--{name}", value, unit, error=ConfigError)
     _check_backend_options(args)
     rt = load_realtime(args.realtime)
     if args.setpoint is not None and args.setpoint >= rt.safety.depth_max:
@@ -244,7 +239,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
             stack.callback(backend.close)
             backend.wait_for_status()
             meta_extra.update(interface=interface, channel=channel)
-    _check_number(rate, "rate", "Hz")
+    check_positive("--rate", rate, "Hz", error=ConfigError)
     controller = _build_controller(ctrl_obj, machine, rate)
     supervisor = SafetySupervisor(rt.safety, hold_command_v=machine.hitch.v_nominal)
     meta_extra.update(rate_hz=rate, setpoint_depth_m=setpoint, conversion=conversion.spec)

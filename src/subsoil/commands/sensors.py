@@ -13,7 +13,7 @@ from ..errors import ConfigError
 from ..machine import load_machine
 from ..plant.field import load_field
 from ..sensors.comparison import compare_sensors, has_stubble
-from ._common import add_json, add_preset, emit, figure_file, progress, seed_number
+from ._common import add_json, add_preset, check_at_least, check_positive, emit, figure_file, progress, seed_number
 
 DEFAULT_SURFACES = ("asphalt", "soil-road", "field-a")
 #: what the paper reports (system.md 2.4): stubble line, and the clean lines' upper figure
@@ -39,12 +39,9 @@ def register(sub) -> None:
 
 
 def _check(args) -> None:
-    if args.lines < 1:
-        raise ConfigError(f"--lines must be >= 1, got {args.lines}")
-    for name in ("speed", "length", "rate"):
-        value = getattr(args, name)
-        if not (np.isfinite(value) and value > 0):
-            raise ConfigError(f"--{name} must be > 0, got {value:g}")
+    check_at_least("--lines", args.lines, 1, error=ConfigError)
+    for name, unit in (("speed", "m/s"), ("length", "m"), ("rate", "Hz")):
+        check_positive(f"--{name}", getattr(args, name), unit, error=ConfigError)
 
 
 def run(args) -> int:

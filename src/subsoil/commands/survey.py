@@ -9,7 +9,7 @@ from ..lti import read_json
 from ..compaction.study import CASES, run_study, summarise
 from ..compaction.survey import line_positions, load_survey_settings
 from ..errors import DataError
-from ._common import add_json, emit, progress, seed_number
+from ._common import add_json, check_at_least, check_positive, emit, progress, seed_number
 from .map import load_model_arg
 
 
@@ -74,16 +74,13 @@ def _text(obj: dict) -> str:
 def run(args) -> int:
     s = load_survey_settings(args.settings)
     sv = s.survey
+    check_at_least("--lines", args.lines, 1)
+    check_positive("--spacing", args.spacing, "m")
+    check_at_least("--fields", args.fields, 1)
     if args.lines is not None:
-        if args.lines < 1:
-            raise DataError(f"--lines must be >= 1, got {args.lines}")
         sv = dataclasses.replace(sv, lines=args.lines)
     if args.spacing is not None:
-        if not args.spacing > 0:
-            raise DataError(f"--spacing must be > 0 m, got {args.spacing:g}")
         sv = dataclasses.replace(sv, line_spacing=args.spacing)
-    if args.fields < 1:
-        raise DataError(f"--fields must be >= 1, got {args.fields}")
     line_positions(sv)  # the lines must fit the field: fail before driving anything
     s = dataclasses.replace(s, survey=sv)
     mapping = load_mapping_settings(args.mapping)

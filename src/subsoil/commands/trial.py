@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import math
-
 from ..errors import DataError
 from ..sim.metrics import METRIC_NAMES
-from ._common import add_json, add_preset, emit, figure_file, progress, seed_number
+from ._common import add_json, add_preset, check_at_least, check_positive, emit, figure_file, progress, seed_number
 from ._controllers import add_controller, add_plant, controller_from_arg
 
 
@@ -28,12 +26,9 @@ def register(sub) -> None:
 
 def check_trial_args(speed: float, length: float, runs: int | None, settle_time_s: float) -> None:
     """The one place trial-like commands validate their numbers."""
-    if not (math.isfinite(speed) and speed > 0):
-        raise DataError(f"--speed must be a positive speed in m/s, got {speed:g}")
-    if not (math.isfinite(length) and length > 0):
-        raise DataError(f"--length must be a positive length in m, got {length:g}")
-    if runs is not None and runs < 1:
-        raise DataError(f"--runs must be at least 1, got {runs}")
+    check_positive("--speed", speed, "m/s")
+    check_positive("--length", length, "m")
+    check_at_least("--runs", runs, 1)
     if length / speed <= settle_time_s:
         raise DataError(f"pass too short: {length / speed:.1f} s of driving, the first {settle_time_s:g} s are not scored")
 

@@ -5,7 +5,7 @@ moment later. With the frame's absolute height known (an ideal IMU: here read fr
 state, no noise, no drift) the surface under the wheel can be stored by position,
 ``surface(x_wheel) = frame height at the wheel - frame height the wheel measures``, and the tine's
 present depth read back as ``surface(x_tine + v tau) - tine height``: tau = 0 aligns the reading with
-the tine, tau > 0 previews it. This bounds what preview control with an inertial reference can
+the tine, tau > 0 previews it. The pass is ``run_pass`` with that reading given to the controller. This bounds what preview control with an inertial reference can
 give on these fields before any sensor noise; it is not a controller `subsoil` ships.
 
     .venv/bin/python analysis/aligned_wheel.py [--runs 10] [--seed S] [--tau 0,0.2,0.4]
@@ -22,47 +22,45 @@ from subsoil.commands._controllers import design_for_machine
 from subsoil.controllers.factory import from_json
 from subsoil.machine import load_machine
 from subsoil.plant.field import load_field
+from subsoil.sim.closed_loop import run_pass
 from subsoil.sim.metrics import depth_metrics, split_tail_s
 from subsoil.sim.paper import load_paper_trials
 from subsoil.sim.rng import field_generators
 from subsoil.sim.settings import load_sim_settings
 from subsoil.sim.trials import fresh_seed
-from subsoil.sim.twin import Twin
+
+
+class AlignedWheel:
+    """The controller's reading: the surface the wheel has passed, stored by position, read back at the
+    tine ``tau_s`` ahead (0: aligned). The ground under the wheel is ``d_w + y + L pitch`` (tine height
+    ``y`` and frame pitch from the twin's state: the ideal IMU), as in :mod:`subsoil.compaction.align`."""
+
+    def __init__(self, lead_m: float, speed_m_s: float, tau_s: float) -> None:
+        self.lead, self.ahead = lead_m, speed_m_s * tau_s
+        self.xs: list = []
+        self.surface: list = []
+
+    def __call__(self, r) -> np.ndarray:
+        self.xs.append(r.x_m[0] + self.lead)
+        self.surface.append(r.depth_wheel_m + r.tine_height_m + self.lead * r.frame_pitch_rad)
+        xq = r.x_m[0] + self.ahead
+        if xq <= self.xs[0]:  # the wheel has not been there yet
+            return r.depth_wheel_m
+        table = np.asarray(self.surface)
+        return np.array([np.interp(xq, self.xs, table[:, i]) for i in range(table.shape[1])]) - r.tine_height_m
 
 
 def median_ranges(machine, settings, field, speed, kind, tau_s, *, runs, seed, length_m):
     """(measured, true) median depth range (m); tau_s None: the wheel's own reading."""
     tail = split_tail_s(settings.band_split)
-    total = length_m + tail * speed
-    twin = Twin(machine, field, speed_m_s=speed, length_m=total, batch=runs, seed=seed, settings=settings,
-                setpoint_depth_m=settings.setpoint_depth, generators=field_generators(seed, runs))
-    fs, lead = settings.control_rate, machine.wheel_sensor.ahead_of_tine
-    n = int(np.floor(total / speed * fs)) + 1
-    controller = from_json(design_for_machine(kind, machine, settings))
-    controller.reset()
-    pending = [np.full(runs, machine.hitch.v_nominal)] * settings.computation_delay
-    xs, surf = [], []
-    true, measured = np.empty((runs, n)), np.empty((runs, n))
-    r = twin.readings()
-    for k in range(n):
-        tine = twin._y0 + twin.state @ twin._y_row  # ideal inertial reference (twin internals)
-        frame = twin._frame_height("wheel")
-        xs.append(r.x_m[0] + lead)
-        surf.append(frame - (machine.wheel_sensor.frame_to_tine_tip - r.depth_wheel_m))
-        xq = r.x_m[0] + speed * (tau_s or 0.0)
-        if tau_s is None or xq <= xs[0]:
-            reading = r.depth_wheel_m
-        else:
-            table = np.asarray(surf)
-            reading = np.array([np.interp(xq, xs, table[:, i]) for i in range(runs)]) - tine
-        pending.append(np.asarray(controller.step(reading, settings.setpoint_depth, 1 / fs), float) * np.ones(runs))
-        applied = pending.pop(0)
-        true[:, k], measured[:, k] = r.depth_true_m, r.depth_wheel_m
-        if k < n - 1:
-            r = twin.advance(applied, 1 / fs)
+    reading = None if tau_s is None else AlignedWheel(machine.wheel_sensor.ahead_of_tine, speed, tau_s)
+    res = run_pass(machine, field, from_json(design_for_machine(kind, machine, settings)), speed_m_s=speed,
+                   length_m=length_m + tail * speed, batch=runs, seed=seed, settings=settings,
+                   setpoint_depth_m=settings.setpoint_depth, generators=field_generators(seed, runs),
+                   measurement=reading)
     score = dict(skip_s=settings.settle_time, f_split=settings.band_split, order=settings.band_split_order, tail_s=tail)
-    return (float(np.median(depth_metrics(measured, fs, **score).range_m)),
-            float(np.median(depth_metrics(true, fs, **score).range_m)))
+    return (float(np.median(depth_metrics(res.depth_measured_m, res.fs, **score).range_m)),
+            float(np.median(depth_metrics(res.depth_true_m, res.fs, **score).range_m)))
 
 
 def main() -> None:

@@ -52,12 +52,16 @@ def run_pass(machine: Machine, field: FieldParams, controller: Controller | None
              length_m: float, batch: int = 1, seed: int | None = None, setpoint_depth_m: float | None = None,
              sensor: str = "wheel", output_rate_hz: float | None = None, settings: SimSettings | None = None,
              rng: np.random.Generator | None = None, generators: list | None = None,
-             progress=None) -> PassResult:
+             measurement=None, progress=None) -> PassResult:
     """Drive ``batch`` random realisations of ``field`` for ``length_m`` at ``speed_m_s``.
 
     ``controller`` None holds the nominal command (no depth control). ``seed`` (or, instead, ``rng``
     to draw a seed from, or one generator per field in ``generators``) fixes the fields and noise. ``output_rate_hz`` must divide the control rate
     (default: record every control sample). ``progress(fraction)`` is called now and then.
+
+    ``measurement(readings)`` is what the controller is given each control sample instead of the
+    sensor's depth (e.g. a reading moved to the tine with an inertial reference; it is called once per
+    sample, in order, so it may keep state); ``depth_measured_m`` records the sensor's depth either way.
     """
     settings = settings or load_sim_settings()
     if sensor not in SENSORS:
@@ -86,10 +90,11 @@ def run_pass(machine: Machine, field: FieldParams, controller: Controller | None
     r = twin.readings()
     for k in range(n):
         measured = r.depth_wheel_m if sensor == "wheel" else r.depth_ultrasonic_m
+        given = measured if measurement is None else measurement(r)
         if controller is None:
             command = np.full(batch, hp.v_nominal)
         else:
-            command = np.asarray(controller.step(measured, depth_set, 1.0 / fs), float) * np.ones(batch)
+            command = np.asarray(controller.step(given, depth_set, 1.0 / fs), float) * np.ones(batch)
         pending.append(command)
         applied = pending.pop(0)
         if k % decim == 0:

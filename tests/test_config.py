@@ -108,8 +108,8 @@ def _mapping_with_models(tmp_path, value: str):
 
 @pytest.mark.parametrize("value, message", [
     ('["exponential", "sphericl"]',
-     r"'kriging\.models\[1\]': must be one of exponential, spherical, gaussian, got 'sphericl'"),
-    ("[]", r"'kriging\.models': must name at least one of exponential, spherical, gaussian"),
+     r"'kriging\.models\[1\]': must be one of exponential, gaussian, spherical, got 'sphericl'"),
+    ("[]", r"'kriging\.models': must name at least one of exponential, gaussian, spherical"),
     ('["spherical", "spherical"]', r"'kriging\.models': names an entry twice: spherical, spherical"),
     ('"spherical"', r"'kriging\.models': expected a list of names, got str"),
     ("[1.0]", r"'kriging\.models\[0\]': expected text, got float 1.0"),

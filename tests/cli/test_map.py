@@ -280,6 +280,6 @@ def test_map_says_when_its_sinkage_correction_is_the_largest_uncertainty(capsys,
     need = int(np.ceil(5 * (cal / krige_sd) ** 2))
     assert obj["warnings"] == [
         f"the sinkage correction from 5 depth checks is known to +-{se * 1000:.1f} mm, i.e. +-{cal:.3f} Mg m^-3 "
-        f"on the whole map, more than its median kriging SD ({krige_sd:.3f}): about {need} checks would bring it level"]
+        f"on the whole map, more than the map's median kriging SD ({krige_sd:.3f}): about {need} checks would bring it level"]
     assert main(["map", str(tmp_path / "run.sqlite"), "--out", str(tmp_path / "m"), "--resolution", "2"]) == 0
     assert f"+- {se * 1000:.1f} mm (5 depth checks; +-{cal:.3f} Mg m^-3 on the whole map)" in capsys.readouterr().out

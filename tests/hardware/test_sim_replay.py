@@ -188,3 +188,20 @@ def test_without_an_imu_the_sim_log_has_none(tmp_path):
     with RunLogReader(path) as r:
         c = r.cycles()
     assert np.all(np.isnan(c["frame_pitch_rad"])) and np.all(np.isnan(c["frame_heave_m"]))
+
+
+def test_a_perfect_frame_imu_moves_the_sim_wheel_reading_to_the_tine(tmp_path):
+    # with the IMU's errors zeroed the aligned depth follows the tine better than the wheel as read
+    # (a wrong sign of pitch or heave in the backend would make it worse)
+    from subsoil.compaction.align import tine_depth
+    from subsoil.sensors.imu import FrameImuErrors
+
+    path, _, _ = sim_run(tmp_path, seconds=30.0, imu=FrameImuErrors(0.0, 0.0, 0.0, 0.0))
+    with RunLogReader(path) as r:
+        c = r.cycles()
+    aligned = tine_depth(c["depth_measured_m"], c["frame_pitch_rad"], c["frame_heave_m"], RT.sim.speed * c["t_s"],
+                         np.zeros(c["t_s"].size), MACHINE.sensor_ahead_of_tine("wheel"))
+    ok = np.isfinite(aligned)
+    raw_err = c["depth_measured_m"][ok] - c["depth_true_m"][ok]
+    aligned_err = aligned[ok] - c["depth_true_m"][ok]
+    assert np.std(aligned_err) < 0.85 * np.std(raw_err), (np.std(aligned_err), np.std(raw_err))

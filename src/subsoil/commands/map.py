@@ -44,6 +44,18 @@ def load_model_arg(path: str | None) -> DraughtModel:
     return load_draught_model(path)
 
 
+def _offset_text(summary: dict) -> str:
+    """How the sinkage correction was found and what its uncertainty is worth on the map."""
+    n = summary["counts"].get("depth_checks", 0)
+    if summary.get("depth_calibration_sd") is not None:
+        return (f" +- {summary['depth_offset_se_m'] * 1000:.1f} mm ({n} depth checks; "
+                f"+-{summary['depth_calibration_sd']:.3f} Mg m^-3 on the whole map)")
+    if summary.get("depth_offset_from") == "depth checks":
+        return " mm (1 depth check: its uncertainty is unknown; take at least 2)" if n == 1 else f" mm ({n} depth checks)"
+    return {"given": " mm (given)", "preset": " mm (mapping preset; no depth checks)",
+            "none": " mm"}[summary.get("depth_offset_from", "preset")]
+
+
 def _text(summary: dict) -> str:
     c = summary["counts"]
     m = summary["model"]
@@ -55,11 +67,7 @@ def _text(summary: dict) -> str:
         f" ({', '.join(f'{t} {c:+.4g}' for t, c in zip(m['terms'], m['coefficients']))})",
         f"depth: {summary['depth_source']}"
         + (f", {summary['depth_method']}" if summary.get("depth_method") else "")
-        + f", sinkage correction {summary['depth_offset_m'] * 1000:.1f}"
-        + (f" +- {summary['depth_offset_se_m'] * 1000:.1f} mm ({c.get('depth_checks', 0)} depth checks; "
-           f"+-{summary['depth_calibration_sd']:.3f} Mg m^-3 on the whole map)"
-           if summary.get("depth_calibration_sd") is not None
-           else f" mm ({c.get('depth_checks', 0)} depth checks)"),
+        + f", sinkage correction {summary['depth_offset_m'] * 1000:.1f}" + _offset_text(summary),
         f"cycles {c['cycles']}: gnss gap {c['gnss_gap']}, NaN {c['nan_values']}, hdop {c['hdop']}, "
         + (f"before the sensor's lead {c['before_sensor']}, " if c.get("before_sensor") else "")
         + f"speed gate {c['speed_gate']}, depth gate {c['depth_gate']}, draught gate {c['draught_gate']}, "

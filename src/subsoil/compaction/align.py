@@ -12,9 +12,11 @@ with track distance ``D(t) = D(t') + L``, its depth is::
     d(t) = s - y(t) = d_w(t') + L pitch(t') + (heave(t') - heave(t))
 
 where the IMU gives the pitch and the frame's heave (vertical displacement, any zero: only a
-difference over the ``L / v`` seconds between the two instants enters, so a slow heave drift costs
-little). A constant pitch error (mounting) is a constant depth offset, which the spade-check sinkage
-correction takes out with the wheel's sinkage. The first ``L`` of each track, where the wheel had not
+difference over the ``L / v`` seconds between the two instants enters). A heave drift rate ``r`` is
+then an offset ``r L / v`` on every sample of a line (1 mm at 0.003 m/s over 0.5 m at 1.5 m/s, 3 mm
+at 0.5 m/s), and a constant pitch error (mounting) an offset ``L b``: the spade-check sinkage
+correction takes out their mean with the wheel's sinkage, not their spread from line to line, and a
+log without checks keeps them (``subsoil map`` warns). The first ``L`` of each track, where the wheel had not
 yet been over the tine's place, has no such reading and is NaN (skipped and counted downstream).
 """
 

@@ -57,7 +57,7 @@ class KrigingParams:
     variogram_bins: int = param("1", gt=2, doc="lag classes of the empirical variogram")
     variogram_max_lag_fraction: float = param("1", gt=0, le=1, doc="largest lag / diagonal of the survey")
     variogram_sample: int = param("1", gt=10, doc="points subsampled for the empirical variogram")
-    models: tuple[str, ...] = param("", choices=("exponential", "spherical", "gaussian"),
+    models: tuple[str, ...] = param("", choices=tuple(_CANDIDATES),
                                     doc="variogram models to fit; the best-fitting one is kriged with")
     min_nugget_fraction: float = param("1", ge=0, lt=1, doc="least nugget / total sill of a fitted model")
     idw_min_points: int = param("1", gt=0, doc="below this many samples use IDW (with a warning)")

@@ -38,7 +38,17 @@ class MapResult:
 
     def warnings(self) -> list[str]:
         w = [self.samples.warning()] if self.samples.warning() else []
-        return w + list(self.grid.warnings) + ([c] if (c := self._calibration_warning()) else [])
+        return w + list(self.grid.warnings) + [c for c in (self._calibration_warning(), self._imu_warning()) if c]
+
+    def _imu_warning(self) -> str | None:
+        """A line when the frame IMU moved the depth but nothing measured the offset: the IMU's constant
+        errors (mounting, heave drift over the sensor's lead time) then stay in every sample."""
+        s = self.samples
+        if not (s.imu_aligned and s.depth_offset_from == "preset"):
+            return None
+        return ("the depth was moved to the tine with the frame IMU, but the log has no depth checks: the IMU's "
+                "constant errors (its mounting, its heave drift over the sensor's lead) stay in every sample; log "
+                "spade checks (depth_check events or a depth_check_m column) or give --depth-offset")
 
     def _calibration_warning(self) -> str | None:
         """A line when the sinkage correction's uncertainty, the same on every cell, exceeds the map's
@@ -54,7 +64,7 @@ class MapResult:
         need = int(np.ceil(n * (cal_sd / krige_sd) ** 2))
         return (f"the sinkage correction from {n} depth checks is known to "
                 f"+-{self.samples.depth_offset_se_m * 1000:.1f} mm, i.e. +-{cal_sd:.3f} Mg m^-3 on the whole map, "
-                f"more than its median kriging SD ({krige_sd:.3f}): about {need} checks would bring it level")
+                f"more than the map's median kriging SD ({krige_sd:.3f}): about {need} checks would bring it level")
 
     def summary(self) -> dict:
         g = self.grid
@@ -64,6 +74,7 @@ class MapResult:
             "reference_depth_m": self.samples.reference_depth_m, "depth_source": self.samples.depth_source,
             "depth_offset_m": self.samples.depth_offset_m,
             "depth_offset_se_m": _finite_or_none(self.samples.depth_offset_se_m),
+            "depth_offset_from": self.samples.depth_offset_from,
             "depth_calibration_sd": _finite_or_none(self.samples.depth_calibration_sd),
             "depth_median_length_m": self.samples.depth_median_length_m,
             "depth_method": self.samples.depth_method,

@@ -30,7 +30,7 @@ def plot_compare(path: str | Path, truth, grids: dict[str, MapGrid], rmse: dict,
     ncols = min(2, panels)
     nrows = -(-panels // ncols)
     aspect = (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-9)
-    panel_in = 4.6
+    panel_in = min(4.6, 5.0 / aspect)  # a field wider than long: narrower panels, at most 5 in tall
     fig, grid = plt.subplots(nrows, ncols, figsize=(ncols * panel_in + 1.3, nrows * (panel_in * aspect + 0.8)),
                              dpi=110, squeeze=False, layout="constrained")
     for ax in grid.ravel()[panels:]:
@@ -50,8 +50,8 @@ def plot_compare(path: str | Path, truth, grids: dict[str, MapGrid], rmse: dict,
         ax.set_ylim(extent[2], extent[3])
     for ax in grid[:, 0]:
         ax.set_ylabel("y [m]")
-    for ax in grid[-1, :]:
-        ax.set_xlabel("x along the survey lines [m]")
+    for col in range(ncols):  # under the lowest panel of each column (a blank one below it has none)
+        grid.ravel()[max(i for i in range(panels) if i % ncols == col)].set_xlabel("x along the survey lines [m]")
     cb = fig.colorbar(im, ax=list(axes), shrink=0.6, aspect=30)
     cb.set_label("dry bulk density [Mg m$^{-3}$]")
     if note:

@@ -270,6 +270,8 @@ class Samples:
     depth_method: str = ""  # how the measured depth was made (median, moved to the tine), for the user
     depth_offset_se_m: float = float("nan")  # standard error of the spade-check sinkage correction (NaN: none)
     density_per_depth: float = float("nan")  # mean d(bulk_density_ref)/d(depth used) [Mg m^-3 per m]
+    depth_offset_from: str = "preset"  # "depth checks", "given" (by the caller), "preset", "none" (set depth)
+    imu_aligned: bool = False  # the depth was moved to the tine with a frame IMU
 
     @property
     def depth_calibration_sd(self) -> float:
@@ -333,14 +335,16 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     measured, depth_how, n_before = (measured_depth(log, p) if depth_source == "measured"
                                      else (cyc["depth_measured_m"], "", 0))
     offset, n_checks, offset_se = sinkage_offset(log, measured)
+    offset_from = "depth checks"
     if depth_offset_m is not None:
-        offset, n_checks, offset_se = float(depth_offset_m), 0, float("nan")
+        offset, n_checks, offset_se, offset_from = float(depth_offset_m), 0, float("nan"), "given"
     elif not n_checks:
-        offset = p.depth_offset
+        offset, offset_from = p.depth_offset, "preset"
     if depth_source == "measured":
         depth = measured - offset
     else:
-        depth, offset, n_checks, offset_se = cyc["setpoint_depth_m"], 0.0, 0, float("nan")
+        depth, offset, n_checks, offset_se, offset_from = cyc["setpoint_depth_m"], 0.0, 0, float("nan"), "none"
+    imu_aligned = depth_source == "measured" and p.align_to_tine and has_frame_imu(log)
     counts = {"cycles": n_total, "depth_checks": n_checks, "malformed_rows": log.malformed_rows,
               "nmea_malformed": log.fixes.counts.malformed, "nmea_no_fix": log.fixes.counts.no_fix}
     finite = np.isfinite(cyc["t_s"]) & np.isfinite(cyc["draught_n"]) & np.isfinite(cyc["moisture_pct"]) \
@@ -391,4 +395,4 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     median_m = p.depth_median_length if depth_source == "measured" else 0.0
     per_depth = float(np.mean(slope[np.isfinite(slope)])) if np.isfinite(slope).any() else float("nan")
     return Samples(points, place.crs, counts, d_ref, depth_source, model, offset, median_m, depth_how,
-                   offset_se, per_depth)
+                   offset_se, per_depth, offset_from, imu_aligned)

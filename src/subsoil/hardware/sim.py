@@ -107,9 +107,11 @@ class SimBackend:
         if imu is not None:
             from ..sensors.imu import draw_frame_imu_errors  # noqa: PLC0415
 
+            if imu_rng is None:
+                raise ValueError("a frame IMU needs imu_rng, the stream of its errors (a run must be repeatable)")
             # one reading per control period for the whole pass (and the cycle the tine passes its end)
             n = int(math.ceil(twin.length / twin.speed / self.period_s)) + 2
-            pitch, heave = draw_frame_imu_errors(imu, 1, n, self.period_s, imu_rng or np.random.default_rng())
+            pitch, heave = draw_frame_imu_errors(imu, 1, n, self.period_s, imu_rng)
             self._imu = (pitch[0], heave[0], float(self._readings.tine_height_m[0]))
 
     def conversion(self) -> DepthConversion:
@@ -127,7 +129,9 @@ class SimBackend:
         imu = {}
         if self._imu is not None:
             pitch_err, heave_err, y0 = self._imu
-            k = min(int(round(float(r.t_s) / self.period_s)), pitch_err.size - 1)
+            k = int(round(float(r.t_s) / self.period_s))
+            if k >= pitch_err.size:
+                raise RuntimeError(f"frame IMU errors drawn for {pitch_err.size} cycles, asked for cycle {k}")
             imu = {"frame_pitch_rad": float(r.frame_pitch_rad[0]) + pitch_err[k],
                    "frame_heave_m": float(r.tine_height_m[0]) - y0 + heave_err[k]}
         return SensorFrame(t_s=float(r.t_s), lvdt_v=float(r.lvdt_v[0]), ultrasonic_m=float(r.ultrasonic_m[0]),

@@ -312,7 +312,8 @@ def _sensitivity(run: _Run, controllers: dict) -> list[str]:
 
 def _survey_section(run: _Run, fields: int) -> list[str]:
     """The compaction survey of ``fields`` random fields in the paper's three cases, mapped, beside a
-    map kriged from the true density at the same samples; the first field's products are kept."""
+    map kriged from the true density at the same samples; every field's map products and the first
+    field's run logs are kept."""
     from ..compaction.model import load_draught_model
     from ..compaction.settings import load_mapping_settings
     from ..compaction.study import run_study, summarise

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -205,3 +206,32 @@ def test_a_sim_run_logs_a_frame_imu_that_the_map_uses(tmp_path, capsys):
     obj = json.loads(capsys.readouterr().out)
     assert "moved 0.5 m back to the tine with the frame IMU" in obj["depth_method"]
     assert obj["counts"]["before_sensor"] == 30  # the first 0.5 m at 0.5 m/s and 30 Hz: 1 s
+
+
+def test_a_drifting_imu_on_a_sim_run_is_put_right_by_the_gnss_altitude(tmp_path, capsys):
+    # an IMU whose only error is a heave drift (0.01 m/s rms) against the same run with a perfect IMU:
+    # at 0.5 m/s the drift puts r x 1 s on every aligned depth, and the map takes it out against the
+    # GGA altitude (3 cm noise) to a fraction of a millimetre
+    import re
+    from importlib import resources
+
+    from subsoil.compaction.model import load_draught_model
+    from subsoil.compaction.process import process_log, read_log
+    from subsoil.compaction.settings import load_mapping_settings
+
+    text = (resources.files("subsoil") / "presets" / "realtime" / "default.toml").read_text()
+    bias = {}
+    for name, drift in (("perfect", 0.0), ("drifting", 0.01)):
+        preset = tmp_path / f"{name}.toml"
+        edited = re.sub(r"(imu_(pitch_noise|pitch_bias_sd|heave_noise) = \{ value = )[0-9.e-]+", r"\g<1>0.0", text)
+        preset.write_text(re.sub(r"(imu_heave_drift_sd = \{ value = )[0-9.e-]+", rf"\g<1>{drift}", edited))
+        path = tmp_path / f"{name}.sqlite"
+        assert main(["run", "--fast", "--duration", "40", "--seed", "3", "--controller", "pidf", "--realtime",
+                     str(preset), "--log", str(path)]) == 0
+        p = load_mapping_settings().processing
+        for fix in (True, False):
+            smp = process_log(read_log(path), load_draught_model(), dataclasses.replace(p, heave_drift_from_gnss=fix))
+            bias[name, fix] = float(np.mean(smp.points["depth_used_m"] - smp.points["depth_true_m"]))
+    capsys.readouterr()
+    assert abs(bias["drifting", True] - bias["perfect", True]) < 3e-4
+    assert abs(bias["drifting", False] - bias["perfect", False]) > 1e-3  # without the altitude it stays

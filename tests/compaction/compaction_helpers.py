@@ -31,5 +31,5 @@ def noiseless(s):
     """Settings with every logger noise off and a depth profile the correction knows exactly."""
     soil = dataclasses.replace(s.soil, load_cell_noise=0.0, moisture_sensor_noise=0.0)
     zones = dataclasses.replace(s.zones, depth_gradient_sd=0.0)
-    sv = dataclasses.replace(s.survey, gnss_noise=0.0, depth_check_sd=0.0)
+    sv = dataclasses.replace(s.survey, gnss_noise=0.0, gnss_vertical_noise=0.0, depth_check_sd=0.0)
     return dataclasses.replace(s, soil=soil, zones=zones, survey=sv)

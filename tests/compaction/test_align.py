@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from subsoil.compaction.align import tine_depth
+from subsoil.compaction.align import heave_without_drift, tine_depth
 
 LEAD = 0.5   # m
 SPEED = 1.0  # m/s: at 10 Hz the wheel is exactly 5 samples ahead
@@ -62,3 +62,57 @@ def test_tracks_are_not_joined_and_nan_stays_out():
 def test_a_lead_must_be_positive():
     with pytest.raises(ValueError, match="wheel lead must be > 0 m, got 0"):
         tine_depth([0.1, 0.1], [0, 0], [0, 0], [0, 1], [0, 0], 0.0)
+
+
+def _track_data(rate, noise=0.0, slope_rate=0.0, seed=0):
+    # 60 s of one track: IMU heave at 30 Hz = the frame's motion + the field's rise + a drift; GGA at 10 Hz
+    # = the same motion and rise (the antenna rides the same tractor) + RTK noise
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 60.0, 1 / 30)
+    ft = np.arange(0.0, 60.0, 0.1)
+    def motion(tt):
+        return 0.01 * np.sin(2 * np.pi * 0.9 * tt) + slope_rate * tt
+    heave = motion(t) + rate * t
+    alt = 60.0 + motion(ft) + noise * rng.standard_normal(ft.size)
+    return t, heave, ft, alt, motion(t)
+
+
+def test_heave_drift_is_taken_out_against_the_altitude():
+    t, heave, ft, alt, motion = _track_data(rate=0.004)
+    out, n = heave_without_drift(heave, t, np.zeros(t.size), ft, alt)
+    assert n == 1
+    np.testing.assert_allclose(out - motion, 0.0, atol=1e-9)  # exact without altitude noise
+
+
+def test_a_field_slope_is_kept_and_rtk_noise_averages_out():
+    # a 2 % slope at 1.5 m/s raises both by 0.03 m/s: that is terrain, not drift, and must stay (the
+    # alignment's L pitch term pairs with it); 3 cm altitude noise leaves a rate error of ~ 0.03 /
+    # (60 s sqrt(600 / 12)) = 7e-5 m/s
+    t, heave, ft, alt, motion = _track_data(rate=0.003, noise=0.03, slope_rate=0.03, seed=4)
+    out, _ = heave_without_drift(heave, t, np.zeros(t.size), ft, alt)
+    residual_rate = np.polyfit(t, out - motion, 1)[0]
+    assert abs(residual_rate) < 3 * 7e-5
+
+
+@pytest.mark.parametrize("spoil", ["constant", "nan", "few"])
+def test_without_a_usable_altitude_the_heave_is_left_as_is(spoil):
+    t, heave, ft, alt, _ = _track_data(rate=0.004)
+    if spoil == "constant":
+        alt = np.zeros_like(alt)  # a logger that writes 0.0 for every fix
+    elif spoil == "nan":
+        alt = np.full_like(alt, np.nan)
+    else:
+        ft, alt = ft[:9], alt[:9]
+    out, n = heave_without_drift(heave, t, np.zeros(t.size), ft, alt)
+    assert n == 0 and np.array_equal(out, heave)
+
+
+def test_each_track_gets_its_own_drift():
+    t, heave, ft, alt, motion = _track_data(rate=0.004)
+    t2, heave2, ft2, alt2, motion2 = _track_data(rate=-0.002)
+    t2, ft2 = t2 + 100.0, ft2 + 100.0
+    tid = np.r_[np.zeros(t.size), np.ones(t2.size)]
+    out, n = heave_without_drift(np.r_[heave, heave2 + 0.05], np.r_[t, t2], tid, np.r_[ft, ft2], np.r_[alt, alt2])
+    assert n == 2
+    np.testing.assert_allclose(out[: t.size] - motion, 0.0, atol=1e-9)
+    np.testing.assert_allclose(out[t.size:] - motion2, 0.05, atol=1e-9)  # its zero is its own

@@ -167,6 +167,35 @@ def test_unreadable_logs(tmp_path, content, message):
         read_log(p)
 
 
+def test_a_csv_log_with_a_frame_imu_and_altitude_is_aligned_like_the_run_log(tmp_path):
+    # a survey with its IMU, written by "another logger": the CSV's frame_pitch_rad, frame_heave_m and
+    # altitude_m columns must move the depth to the tine (and take the heave drift out) as the run log does
+    from subsoil.compaction.survey import drive_lines
+
+    s = small_settings()
+    truth = realise_truth(s, rng=np.random.default_rng(5))
+    lines = drive_lines(s.survey, None, seed=6, fields=1)
+    rec = simulate_records(s, truth, lines, rng=np.random.default_rng(7), controller_json=None)
+    log = records_as_log(rec)
+    ref = process_log(log, MODEL, _proc(s), depth_offset_m=0.0)
+    assert "moved" in ref.depth_method and "GNSS altitude" in ref.depth_method
+    c, f = log.cycles, log.fixes
+    assert np.array_equal(f.t_s, c["t_s"])  # one fix per cycle: a row carries both
+    csv_path = tmp_path / "imu.csv"
+    with csv_path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "lat_deg", "lon_deg", "altitude_m", "depth_m", "draught_n", "moisture_pct", "speed_m_s",
+                    "frame_pitch_rad", "frame_heave_m"])
+        for i, t in enumerate(c["t_s"]):
+            w.writerow([repr(float(v)) for v in (t, f.lat_deg[i], f.lon_deg[i], f.altitude_m[i], c["depth_measured_m"][i],
+                                                 c["draught_n"][i], c["moisture_pct"][i], c["speed_m_s"][i],
+                                                 c["frame_pitch_rad"][i], c["frame_heave_m"][i])])
+    got = process_log(read_log(csv_path), MODEL, _proc(s), depth_offset_m=0.0)
+    assert got.depth_method == ref.depth_method
+    assert len(got) == len(ref)
+    np.testing.assert_allclose(got.points["depth_used_m"], ref.points["depth_used_m"], atol=1e-9)
+
+
 def test_written_log_processes_like_the_records(survey_log):
     # the study maps in-memory records; the file a user keeps must give the same samples
     path, rec = survey_log

@@ -18,13 +18,21 @@ at 0.5 m/s), and a constant pitch error (mounting) an offset ``L b``: the spade-
 correction takes out their mean with the wheel's sinkage, not their spread from line to line, and a
 log without checks keeps them (``subsoil map`` warns). The first ``L`` of each track, where the wheel had not
 yet been over the tine's place, has no such reading and is NaN (skipped and counted downstream).
+
+The drift can be taken out line by line where the log's GGA carries a real altitude
+(:func:`heave_without_drift`): the antenna rides the same tractor, so over a track the heave and the
+altitude rise at the same mean rate (the field's slope times the speed), and the least-squares slope
+of ``heave - altitude`` against time is the drift rate. RTK's centimetre altitude noise averages out
+over a line (3 cm at 10 Hz over 60 s: ~5e-5 m/s, 0.05 mm over a 1 s lead).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["tine_depth"]
+__all__ = ["tine_depth", "heave_without_drift"]
+
+_MIN_FIXES = 10  # fixes with altitude a track needs before its drift is estimated (fewer: left as is)
 
 
 def tine_depth(wheel_depth_m, pitch_rad, heave_m, distance_m, track_id, lead_m: float) -> np.ndarray:
@@ -53,3 +61,31 @@ def tine_depth(wheel_depth_m, pitch_rad, heave_m, distance_m, track_id, lead_m: 
         ground = (np.interp(q, xp, d[ok]) + lead_m * np.interp(q, xp, pitch[ok]) + np.interp(q, xp, heave[ok]))
         out[rows[have]] = ground - heave[rows[have]]
     return out
+
+
+def heave_without_drift(heave_m, t_s, track_id, fix_t_s, fix_altitude_m) -> tuple[np.ndarray, int]:
+    """The frame IMU's heave with its drift rate taken out per track against the GNSS altitude (see the
+    module docstring); returns (heave, number of tracks corrected).
+
+    A track is corrected only where at least ``_MIN_FIXES`` fixes inside its time span carry a finite
+    altitude that varies (a logger that writes a constant altitude, e.g. 0, gives none). Only the slope
+    is removed: the heave's zero does not enter the alignment."""
+    heave = np.asarray(heave_m, float).copy()
+    t, tid = np.asarray(t_s, float), np.asarray(track_id)
+    ft, fa = np.asarray(fix_t_s, float), np.asarray(fix_altitude_m, float)
+    have = np.isfinite(ft) & np.isfinite(fa)
+    ft, fa = ft[have], fa[have]
+    corrected = 0
+    for track in np.unique(tid):
+        rows = np.flatnonzero((tid == track) & np.isfinite(t) & np.isfinite(heave))
+        if rows.size < 2:
+            continue
+        inside = (ft >= t[rows[0]]) & (ft <= t[rows[-1]])
+        if inside.sum() < _MIN_FIXES or np.ptp(fa[inside]) == 0.0:
+            continue
+        # heave - altitude at the fixes' times, the heave interpolated between its own samples
+        diff = np.interp(ft[inside], t[rows], heave[rows]) - fa[inside]
+        rate = np.polyfit(ft[inside] - ft[inside][0], diff, 1)[0]
+        heave[rows] -= rate * (t[rows] - t[rows[0]])
+        corrected += 1
+    return heave, corrected

@@ -7,7 +7,8 @@ Two log formats are read:
 - a plain CSV from another logger, one row per sample, header with (at least) the columns of
   :data:`CSV_REQUIRED` and optionally :data:`CSV_OPTIONAL` (units in the names)::
 
-      t_s,lat_deg,lon_deg,depth_m,draught_n,moisture_pct[,speed_m_s,fix_quality,hdop,setpoint_depth_m]
+      t_s,lat_deg,lon_deg,depth_m,draught_n,moisture_pct[,speed_m_s,fix_quality,hdop,altitude_m,
+          setpoint_depth_m,depth_check_m,frame_pitch_rad,frame_heave_m]
 
 The measured depth first goes through a running median over ``[processing] depth_median_length`` of
 track (:mod:`subsoil.compaction.depth`: it removes the short jumps of the wheel over stalk remnants
@@ -33,7 +34,7 @@ from pyproj import CRS
 from ..csvtable import existing_file, read_table
 from ..errors import DataError
 from .clean import gate_mask, thin_windows, trim_mask, window_means
-from .align import tine_depth
+from .align import heave_without_drift, tine_depth
 from .depth import fix_speed_m_s, median_window_samples, running_median_depth, track_distance, track_ids
 from .georef import from_utm, place_tine
 from .model import DraughtModel
@@ -45,8 +46,8 @@ __all__ = ["CSV_REQUIRED", "CSV_OPTIONAL", "CompactionLog", "read_log", "Samples
            "has_frame_imu", "IMU_COLUMNS"]
 
 CSV_REQUIRED = ("t_s", "lat_deg", "lon_deg", "depth_m", "draught_n", "moisture_pct")
-CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "setpoint_depth_m", "depth_check_m", "frame_pitch_rad",
-                "frame_heave_m")
+CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "altitude_m", "setpoint_depth_m", "depth_check_m",
+                "frame_pitch_rad", "frame_heave_m")
 IMU_COLUMNS = ("frame_pitch_rad", "frame_heave_m")
 DEPTH_SOURCES = ("measured", "setpoint")
 N_PER_KN = 1000.0
@@ -74,11 +75,11 @@ class CompactionLog:
 _DEPTH_STEP_M = 1e-3  # numerical step of the depth sensitivity (not a physical quantity)
 
 
-def _fixes_from_rows(t, lat, lon, quality, hdop) -> GnssFixes:
+def _fixes_from_rows(t, lat, lon, quality, hdop, altitude) -> GnssFixes:
     ok = np.isfinite(t) & np.isfinite(lat) & np.isfinite(lon) & (quality != 0)
     nan = np.full(int(ok.sum()), np.nan)
     return GnssFixes(t[ok], lat[ok], lon[ok], np.where(np.isfinite(quality[ok]), quality[ok], 1).astype(int),
-                     hdop[ok], nan, nan.copy(), nan.copy(), nan.copy(),
+                     hdop[ok], nan, altitude[ok], nan.copy(), nan.copy(),
                      NmeaCounts(gga=int(ok.sum()), no_fix=int((~ok & np.isfinite(t)).sum())))
 
 
@@ -102,10 +103,11 @@ def _read_csv(path: Path) -> CompactionLog:
     n = data.shape[0]
     quality = c.get("fix_quality", np.ones(n))
     hdop = c.get("hdop", np.full(n, np.nan))
-    fixes = _fixes_from_rows(c["t_s"], c["lat_deg"], c["lon_deg"], quality, hdop)
+    fixes = _fixes_from_rows(c["t_s"], c["lat_deg"], c["lon_deg"], quality, hdop, c.get("altitude_m", np.full(n, np.nan)))
     cycles = {"t_s": c["t_s"], "depth_measured_m": c["depth_m"], "draught_n": c["draught_n"],
               "moisture_pct": c["moisture_pct"], "speed_m_s": c.get("speed_m_s", np.full(n, np.nan)),
-              "setpoint_depth_m": c.get("setpoint_depth_m", np.full(n, np.nan))}
+              "setpoint_depth_m": c.get("setpoint_depth_m", np.full(n, np.nan)),
+              **{k: c[k] for k in IMU_COLUMNS if k in c}}  # a frame IMU, when the logger has one
     check = c.get("depth_check_m", np.full(n, np.nan))
     checks = tuple((float(t), float(d)) for t, d in zip(c["t_s"], check) if np.isfinite(t) and np.isfinite(d))
     return CompactionLog(str(path), "csv", cycles, fixes, int(bad.sum()), {}, checks)
@@ -231,8 +233,13 @@ def measured_depth(log: CompactionLog, p: ProcessingParams) -> tuple[np.ndarray,
     tid, dist, _ = track
     lead = sensor_lead_m(log)
     c = log.cycles
-    aligned = tine_depth(d, c["frame_pitch_rad"], c["frame_heave_m"], dist, tid, lead)
+    heave, dedrifted = c["frame_heave_m"], 0
+    if p.heave_drift_from_gnss and len(log.fixes):
+        heave, dedrifted = heave_without_drift(heave, c["t_s"], tid, log.fixes.t_s, log.fixes.altitude_m)
+    aligned = tine_depth(d, c["frame_pitch_rad"], heave, dist, tid, lead)
     moved = f"moved {lead:g} m back to the tine with the frame IMU"
+    if dedrifted:
+        moved += f" (its heave drift taken out against the GNSS altitude on {dedrifted} tracks)"
     before = int(np.sum(np.isfinite(d) & np.isnan(aligned) & np.isfinite(np.asarray(c["frame_pitch_rad"], float))
                         & np.isfinite(np.asarray(c["frame_heave_m"], float))))
     return aligned, f"{how}, {moved}" if how else moved, before

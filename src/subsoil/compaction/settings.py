@@ -28,6 +28,8 @@ class ProcessingParams:
                                                       "(0: none); see subsoil.compaction.depth")
     align_to_tine: bool = param("", doc="with a frame IMU in the log, move the wheel's reading to the tine "
                                         "(subsoil.compaction.align)")
+    heave_drift_from_gnss: bool = param("", doc="when aligning, take the IMU heave's drift rate out per track "
+                                                "against the GGA altitude (subsoil.compaction.align)")
     depth_gradient: float = param("Mg/m^3/m", doc="bulk-density change per metre deeper (depth correction)")
     antenna_to_tine: float = param("m", doc="tine distance behind the GNSS antenna along the heading")
     min_speed: float = param("m/s", ge=0)

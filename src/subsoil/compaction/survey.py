@@ -58,6 +58,8 @@ class SurveyParams:
     origin_lon: float = param("deg", ge=-180, le=180)
     gnss_noise: float = param("m", ge=0, doc="RTK position noise, standard deviation per axis")
     gnss_hdop: float = param("1", gt=0, doc="HDOP written in GGA")
+    gnss_vertical_noise: float = param("m", ge=0, doc="RTK altitude noise, standard deviation")
+    origin_altitude: float = param("m", doc="altitude of the antenna on the field (GGA, above the geoid)")
     gnss_satellites: int = param("1", gt=3)
     antenna_to_tine: float = param("m", doc="true antenna-to-tine distance on the twin")
     depth_checks: int = param("1", ge=0, doc="spade checks of the true depth logged as 'depth_check' events")
@@ -269,6 +271,10 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
         cols["ultrasonic_m"] = []
     nmea: list = []
     events: list = []
+    # the antenna's altitude: the field's, plus the frame's vertical motion (the antenna rides the same
+    # tractor; its own lever arm to the tractor's pitch is not modelled), plus RTK noise. A stream of its
+    # own (spawned: the parent's draws stay as they were)
+    alt_rng = rng.spawn(1)[0]
     for i in range(n_lines):
         east = i % 2 == 0
         x_tine = lines.s_m if east else sv.field_length - lines.s_m
@@ -281,13 +287,15 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
         ant_e = e0 + x_tine + sv.antenna_to_tine * np.sin(h) + sv.gnss_noise * rng.standard_normal(n)
         ant_n = n0 + y_tine + sv.antenna_to_tine * np.cos(h) + sv.gnss_noise * rng.standard_normal(n)
         lat, lon = from_utm(ant_e, ant_n, crs)
+        motion = (lines.tine_height_m[i] - lines.tine_height_m[i, 0]) if lines.tine_height_m is not None else 0.0
+        alt = sv.origin_altitude + motion + sv.gnss_vertical_noise * alt_rng.standard_normal(n)
         t = i * (duration + sv.turn_time) + np.arange(n) * dt
         events.append((float(t[0]), "line", {"index": i, "northing_m": float(ys[i]),
                                               "direction": "east" if east else "west"}))
         for k in range(n):
             when = start + _dt.timedelta(seconds=float(t[k]))
             nmea.append((float(t[k]), format_gga(when, lat[k], lon[k], quality=4, satellites=sv.gnss_satellites,
-                                                 hdop=sv.gnss_hdop)))
+                                                 hdop=sv.gnss_hdop, altitude_m=float(alt[k]))))
             nmea.append((float(t[k]), format_rmc(when, lat[k], lon[k], speed_m_s=sv.speed, course_deg=heading)))
         cols["t_s"].append(t)
         cols["setpoint_depth_m"].append(np.full(n, lines.setpoint_depth_m))

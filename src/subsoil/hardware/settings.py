@@ -85,6 +85,8 @@ class SimRunSettings:
     lvdt_noise: float = param("V", ge=0, doc="LVDT noise of the flat-ground virtual tractor")
     gnss_rate: float = param("Hz", gt=0, doc="GNSS fixes per second on the simulated pass")
     gnss_noise: float = param("m", ge=0, doc="rms horizontal noise of each fix, per axis")
+    gnss_vertical_noise: float = param("m", ge=0, doc="rms altitude noise of each fix")
+    origin_altitude: float = param("m", doc="altitude of the antenna at the pass start (GGA)")
     origin_lat: float = param("deg", ge=-80, le=84, doc="latitude of the pass start (UTM range)")
     origin_lon: float = param("deg", ge=-180, le=180, doc="longitude of the pass start")
     heading: float = param("deg", ge=0, lt=360, doc="pass direction, clockwise from north")

@@ -53,9 +53,11 @@ class SimGnss:
         h = math.radians(settings.heading)
         self._dir = (math.sin(h), math.cos(h))
         self._next = 0  # index of the next fix
+        self._alt_rng = rng.spawn(1)[0]  # the altitude's noise: a stream of its own, the positions' untouched
 
-    def sentences(self, t_s: float, x_of_t) -> tuple[str, ...]:
-        """GGA + RMC of every fix due by ``t_s``; ``x_of_t(t)`` gives the distance travelled (m)."""
+    def sentences(self, t_s: float, x_of_t, motion_m: float = 0.0) -> tuple[str, ...]:
+        """GGA + RMC of every fix due by ``t_s``; ``x_of_t(t)`` gives the distance travelled (m),
+        ``motion_m`` the machine's vertical motion since the start (m, up), added to the altitude."""
         from ..compaction.nmea import format_gga, format_rmc  # noqa: PLC0415
 
         out = []
@@ -64,11 +66,12 @@ class SimGnss:
             t = self._next * period
             x = x_of_t(t)
             ne = self.rng.standard_normal(2) * self.s.gnss_noise
+            alt = self.s.origin_altitude + motion_m + self.s.gnss_vertical_noise * self._alt_rng.standard_normal()
             e = self.e0 + x * self._dir[0] + ne[0]
             n = self.n0 + x * self._dir[1] + ne[1]
             lon, lat = self._inv.transform(e, n)
             when = self.start + _dt.timedelta(seconds=t)
-            out.append(format_gga(when, lat, lon))
+            out.append(format_gga(when, lat, lon, altitude_m=alt))
             out.append(format_rmc(when, lat, lon, speed_m_s=self.speed_m_s, course_deg=self.s.heading))
             self._next += 1
         return tuple(out)
@@ -103,6 +106,7 @@ class SimBackend:
         self._v_min, self._v_max = hp.v_min, hp.v_max
         self.gnss = gnss
         self.closed = False
+        self._y_start = float(self._readings.tine_height_m[0])
         self._imu = None
         if imu is not None:
             from ..sensors.imu import draw_frame_imu_errors  # noqa: PLC0415
@@ -112,7 +116,7 @@ class SimBackend:
             # one reading per control period for the whole pass (and the cycle the tine passes its end)
             n = int(math.ceil(twin.length / twin.speed / self.period_s)) + 2
             pitch, heave = draw_frame_imu_errors(imu, 1, n, self.period_s, imu_rng)
-            self._imu = (pitch[0], heave[0], float(self._readings.tine_height_m[0]))
+            self._imu = (pitch[0], heave[0], self._y_start)
 
     def conversion(self) -> DepthConversion:
         """Volts -> depth with the twin's calibration and wheel geometry."""
@@ -125,7 +129,8 @@ class SimBackend:
         pos = float(r.hitch_position_v[0])
         at_stop = pos <= self._v_min or pos >= self._v_max
         x0 = float(r.x_m[0]) - self.twin.speed * float(r.t_s)  # constant speed: x(t) = x0 + v t
-        nmea = () if self.gnss is None else self.gnss.sentences(float(r.t_s), lambda t: x0 + self.twin.speed * t)
+        motion = float(r.tine_height_m[0]) - self._y_start
+        nmea = () if self.gnss is None else self.gnss.sentences(float(r.t_s), lambda t: x0 + self.twin.speed * t, motion)
         imu = {}
         if self._imu is not None:
             pitch_err, heave_err, y0 = self._imu

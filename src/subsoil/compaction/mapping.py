@@ -47,8 +47,9 @@ class MapResult:
         if not (s.imu_aligned and s.depth_offset_from == "preset"):
             return None
         return ("the depth was moved to the tine with the frame IMU, but the log has no depth checks: the IMU's "
-                "constant errors (its mounting, its heave drift over the sensor's lead) stay in every sample; log "
-                "spade checks (depth_check events or a depth_check_m column) or give --depth-offset")
+                "constant errors (its mounting; its heave drift over the sensor's lead where the GNSS altitude could "
+                "not take it out) stay in every sample; log spade checks (depth_check events or a depth_check_m "
+                "column) or give --depth-offset")
 
     def _calibration_warning(self) -> str | None:
         """A line when the sinkage correction's uncertainty, the same on every cell, exceeds the map's

@@ -205,3 +205,25 @@ def test_a_perfect_frame_imu_moves_the_sim_wheel_reading_to_the_tine(tmp_path):
     raw_err = c["depth_measured_m"][ok] - c["depth_true_m"][ok]
     aligned_err = aligned[ok] - c["depth_true_m"][ok]
     assert np.std(aligned_err) < 0.85 * np.std(raw_err), (np.std(aligned_err), np.std(raw_err))
+
+
+def test_a_version_1_log_replays_without_an_imu(tmp_path):
+    import sqlite3
+
+    path, stats, _ = sim_run(tmp_path, seconds=1.0, imu=RT.sim.imu_errors())
+    db = sqlite3.connect(path)  # what a version-1 writer made: no IMU columns
+    db.execute("ALTER TABLE cycles DROP COLUMN frame_pitch_rad")
+    db.execute("ALTER TABLE cycles DROP COLUMN frame_heave_m")
+    db.execute("PRAGMA user_version = 1")
+    db.commit()
+    db.close()
+    replay = ReplayBackend(path)
+    clock = VirtualClock()
+    with RunLogWriter(tmp_path / "again.sqlite", meta={"rate_hz": RATE}, commit_interval_s=0.2) as log:
+        st = ControlLoop(replay, PI(), replay.conversion(), SafetySupervisor(RT.safety, hold_command_v=5.0),
+                         rate_hz=RATE, setpoint_m=SP, log=log, clock=clock, sleep=clock.sleep).run()
+    assert st.cycles == stats.cycles
+    np.testing.assert_array_equal(np.array(replay.commands, float), replay.logged_commands())
+    with RunLogReader(tmp_path / "again.sqlite") as r:
+        c = r.cycles()
+    assert np.isnan(c["frame_pitch_rad"]).all() and np.isnan(c["frame_heave_m"]).all()

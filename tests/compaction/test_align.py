@@ -81,7 +81,8 @@ def test_heave_drift_is_taken_out_against_the_altitude():
     t, heave, ft, alt, motion = _track_data(rate=0.004)
     out, n = heave_without_drift(heave, t, np.zeros(t.size), ft, alt)
     assert n == 1
-    np.testing.assert_allclose(out - motion, 0.0, atol=1e-9)  # exact without altitude noise
+    # without altitude noise exact but for the altitude's straight-line interpolation between fixes
+    np.testing.assert_allclose(out - motion, 0.0, atol=2e-5)
 
 
 def test_a_field_slope_is_kept_and_rtk_noise_averages_out():
@@ -114,5 +115,32 @@ def test_each_track_gets_its_own_drift():
     tid = np.r_[np.zeros(t.size), np.ones(t2.size)]
     out, n = heave_without_drift(np.r_[heave, heave2 + 0.05], np.r_[t, t2], tid, np.r_[ft, ft2], np.r_[alt, alt2])
     assert n == 2
-    np.testing.assert_allclose(out[: t.size] - motion, 0.0, atol=1e-9)
-    np.testing.assert_allclose(out[t.size:] - motion2, 0.05, atol=1e-9)  # its zero is its own
+    np.testing.assert_allclose(out[: t.size] - motion, 0.0, atol=2e-5)
+    np.testing.assert_allclose(out[t.size:] - motion2, 0.05, atol=2e-5)  # its zero is its own
+
+
+def test_float_fixes_short_altitude_jumps_and_lifts_do_not_carry_the_fit():
+    # true drift 3 mm/s; the fit must not be carried by (i) 15 s of float fixes 3 m off (quality 5,
+    # left out), (ii) 2 s of RTK-fixed altitude 0.3 m off (the Huber loss), (iii) the implement lifted
+    # 0.35 m in the last 10 s of the track (those cycles are not in work and are left out)
+    t, heave, ft, alt, motion = _track_data(rate=0.003, noise=0.03, seed=2)
+    quality = np.full(ft.size, 4)
+    alt = alt.copy()
+    quality[(ft > 10) & (ft < 25)] = 5
+    alt[(ft > 10) & (ft < 25)] += 3.0
+    alt[(ft > 40) & (ft < 42)] += 0.3
+    lift = np.clip((t - 50.0) / 2.0, 0.0, 1.0) * 0.35
+    in_work = t < 50.0
+    out, n = heave_without_drift(heave + lift, t, np.zeros(t.size), ft, alt, fix_quality=quality, use=in_work)
+    assert n == 1
+    left = np.polyfit(t[in_work], (out - lift - motion)[in_work], 1)[0]
+    assert abs(left) < 6e-4, left  # a fifth of the drift (0.6-4e-4 over seeds); plain least squares on all of it is far off
+    naive, _ = heave_without_drift(heave + lift, t, np.zeros(t.size), ft, alt)
+    assert abs(np.polyfit(t, naive - lift - motion, 1)[0]) > 10 * abs(left)
+
+
+def test_a_track_shorter_than_the_minimum_keeps_its_heave():
+    t, heave, ft, alt, _ = _track_data(rate=0.003, noise=0.03)
+    short = t < 15.0
+    out, n = heave_without_drift(heave[short], t[short], np.zeros(short.sum()), ft, alt, min_duration_s=20.0)
+    assert n == 0 and np.array_equal(out, heave[short])

@@ -184,10 +184,11 @@ def test_a_csv_log_with_a_frame_imu_and_altitude_is_aligned_like_the_run_log(tmp
     csv_path = tmp_path / "imu.csv"
     with csv_path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["t_s", "lat_deg", "lon_deg", "altitude_m", "depth_m", "draught_n", "moisture_pct", "speed_m_s",
-                    "frame_pitch_rad", "frame_heave_m"])
+        w.writerow(["t_s", "lat_deg", "lon_deg", "fix_quality", "altitude_m", "depth_m", "draught_n", "moisture_pct",
+                    "speed_m_s", "frame_pitch_rad", "frame_heave_m"])
         for i, t in enumerate(c["t_s"]):
-            w.writerow([repr(float(v)) for v in (t, f.lat_deg[i], f.lon_deg[i], f.altitude_m[i], c["depth_measured_m"][i],
+            w.writerow([repr(float(v)) for v in (t, f.lat_deg[i], f.lon_deg[i], f.quality[i], f.altitude_m[i],
+                                                 c["depth_measured_m"][i],
                                                  c["draught_n"][i], c["moisture_pct"][i], c["speed_m_s"][i],
                                                  c["frame_pitch_rad"][i], c["frame_heave_m"][i])])
     got = process_log(read_log(csv_path), MODEL, _proc(s), depth_offset_m=0.0)

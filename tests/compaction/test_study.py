@@ -1,8 +1,8 @@
 """The paper's point on the twin: over 10 random fields, map error (c) control < (b) measured depth
 < (a) depth ignored; the processing chain itself stays within 1.5x of a noise-free map; the running
 median of the wheel depth and the frame IMU make the maps better. Issue #6's item "(c) within 1.5x of
-the noise-free map" is measured, not asserted, by analysis/map_ratio.py (analysis/README.md): it holds
-on some sets of 10 fields and not on others.
+the noise-free map" is measured, not asserted, by analysis/map_ratio.py and map_error_budget.py
+(analysis/README.md): under the twin's sensor errors it does not hold (c/nf about 1.6-1.7).
 
 Small fields (3 lines x 30 m, 2 m cells) keep this fast; all fields' lines are one batch of the twin.
 """
@@ -112,3 +112,12 @@ def test_the_frame_imu_makes_better_maps(mapping, pidf, driven, monkeypatch, stu
         # the depth the map used is closer to the tine's: by a third or more
         assert imu["depth_error_m"][case]["mean"] < 0.75 * raw["depth_error_m"][case]["mean"]
     assert imu["depth_ignored"] == raw["depth_ignored"]  # (a) uses the set depth
+
+
+def test_a_case_maps_the_same_whichever_other_cases_run(mapping, pidf):
+    # every case of a field draws the same logger noise, GNSS altitude included: mapping (c) alone or
+    # beside (a) and (b) gives the same map
+    kw = dict(seed=7, fields=1, controller=pidf[0], controller_json=pidf[1], resolution_m=2.0)
+    alone = study.run_study(small_settings(lines=2), mapping, load_draught_model(), cases=("controlled",), **kw)
+    every = study.run_study(small_settings(lines=2), mapping, load_draught_model(), **kw)
+    assert alone[0].rmse["controlled"] == every[0].rmse["controlled"]

@@ -23,7 +23,10 @@ The drift can be taken out line by line where the log's GGA carries a real altit
 (:func:`heave_without_drift`): the antenna rides the same tractor, so over a track the heave and the
 altitude rise at the same mean rate (the field's slope times the speed), and the least-squares slope
 of ``heave - altitude`` against time is the drift rate. RTK's centimetre altitude noise averages out
-over a line (3 cm at 10 Hz over 60 s: ~5e-5 m/s, 0.05 mm over a 1 s lead).
+over a line if it is white (3 cm at 10 Hz over 60 s: ~7e-5 m/s, 0.07 mm over a 1 s lead; real RTK
+altitude errors are correlated over minutes, so expect more). The simulated survey and sim backend
+give the antenna the frame's own vertical motion, the best case: a real antenna on the cab does not
+follow the hitch.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import numpy as np
 __all__ = ["tine_depth", "heave_without_drift"]
 
 _MIN_FIXES = 10  # fixes with altitude a track needs before its drift is estimated (fewer: left as is)
+_RTK_FIXED = 4  # GGA fix quality of an RTK fixed solution
 
 
 def tine_depth(wheel_depth_m, pitch_rad, heave_m, distance_m, track_id, lead_m: float) -> np.ndarray:
@@ -63,29 +67,55 @@ def tine_depth(wheel_depth_m, pitch_rad, heave_m, distance_m, track_id, lead_m: 
     return out
 
 
-def heave_without_drift(heave_m, t_s, track_id, fix_t_s, fix_altitude_m) -> tuple[np.ndarray, int]:
+def heave_without_drift(heave_m, t_s, track_id, fix_t_s, fix_altitude_m, *, fix_quality=None, use=None,
+                        min_duration_s: float = 0.0) -> tuple[np.ndarray, int]:
     """The frame IMU's heave with its drift rate taken out per track against the GNSS altitude (see the
     module docstring); returns (heave, number of tracks corrected).
 
-    A track is corrected only where at least ``_MIN_FIXES`` fixes inside its time span carry a finite
-    altitude that varies (a logger that writes a constant altitude, e.g. 0, gives none). Only the slope
-    is removed: the heave's zero does not enter the alignment."""
+    The fit takes the cycles ``use`` marks (e.g. the tine in work: an implement lifted inside a track
+    moves the frame and not the cab's antenna), the altitude interpolated at them from the RTK-fixed
+    fixes (``fix_quality`` 4; a float or plain fix can sit decimetres to metres off) inside the track's
+    time span, and is robust (Huber loss scaled by the residuals' MAD: a short altitude jump does not
+    carry it). A track is corrected only if the fit spans at least ``min_duration_s`` with at least
+    ``_MIN_FIXES`` fixes whose altitude varies (a logger writing a constant altitude, e.g. 0, gives
+    none): on a short track the noise in the rate would cost more than the drift. Only the slope is
+    removed: the heave's zero does not enter the alignment."""
+    from scipy.optimize import least_squares  # noqa: PLC0415
+
     heave = np.asarray(heave_m, float).copy()
     t, tid = np.asarray(t_s, float), np.asarray(track_id)
     ft, fa = np.asarray(fix_t_s, float), np.asarray(fix_altitude_m, float)
     have = np.isfinite(ft) & np.isfinite(fa)
+    if fix_quality is not None:
+        have &= np.asarray(fix_quality) == _RTK_FIXED
     ft, fa = ft[have], fa[have]
+    usable = np.isfinite(t) & np.isfinite(heave) & (True if use is None else np.asarray(use, bool))
     corrected = 0
     for track in np.unique(tid):
-        rows = np.flatnonzero((tid == track) & np.isfinite(t) & np.isfinite(heave))
-        if rows.size < 2:
+        rows = np.flatnonzero(tid == track)
+        fit = rows[usable[rows]]
+        if fit.size < 2:
             continue
-        inside = (ft >= t[rows[0]]) & (ft <= t[rows[-1]])
-        if inside.sum() < _MIN_FIXES or np.ptp(fa[inside]) == 0.0:
+        span = (ft >= t[fit[0]]) & (ft <= t[fit[-1]])
+        if span.sum() < _MIN_FIXES or np.ptp(fa[span]) == 0.0:
             continue
-        # heave - altitude at the fixes' times, the heave interpolated between its own samples
-        diff = np.interp(ft[inside], t[rows], heave[rows]) - fa[inside]
-        rate = np.polyfit(ft[inside] - ft[inside][0], diff, 1)[0]
-        heave[rows] -= rate * (t[rows] - t[rows[0]])
+        fix_t, fix_alt = ft[span], fa[span]
+        # only cycles next to a kept fix: the altitude is interpolated between neighbouring fixes, never
+        # across a stretch of dropped (float) fixes nor beyond the ends
+        step = np.median(np.diff(fix_t)) if fix_t.size > 1 else 0.0
+        k = np.clip(np.searchsorted(fix_t, t[fit]), 1, fix_t.size - 1)
+        near = np.minimum(np.abs(t[fit] - fix_t[k - 1]), np.abs(fix_t[k] - t[fit])) <= step
+        fit = fit[near & (t[fit] >= fix_t[0]) & (t[fit] <= fix_t[-1]) & (fix_t[k] - fix_t[k - 1] <= 2 * step)]
+        if fit.size < 2 or t[fit[-1]] - t[fit[0]] < min_duration_s:
+            continue
+        tt = t[fit] - t[fit[0]]
+        diff = heave[fit] - np.interp(t[fit], fix_t, fix_alt)
+        rate, offset = np.polyfit(tt, diff, 1)
+        scale = 1.4826 * np.median(np.abs(diff - (rate * tt + offset)))
+        if scale > 0:
+            sol = least_squares(lambda q: q[0] * tt + q[1] - diff, [rate, offset], loss="huber", f_scale=scale)
+            rate = sol.x[0]
+        good = rows[np.isfinite(t[rows])]
+        heave[good] -= rate * (t[good] - t[fit[0]])
         corrected += 1
     return heave, corrected

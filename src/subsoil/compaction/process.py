@@ -235,7 +235,13 @@ def measured_depth(log: CompactionLog, p: ProcessingParams) -> tuple[np.ndarray,
     c = log.cycles
     heave, dedrifted = c["frame_heave_m"], 0
     if p.heave_drift_from_gnss and len(log.fixes):
-        heave, dedrifted = heave_without_drift(heave, c["t_s"], tid, log.fixes.t_s, log.fixes.altitude_m)
+        # the fit uses the cycles with the tine in work (the depth and speed gates, on the logged depth)
+        raw = np.asarray(c["depth_measured_m"], float)
+        speed = np.asarray(c.get("speed_m_s", np.full(raw.size, np.nan)), float)
+        in_work = (raw >= p.min_depth) & (raw <= p.max_depth) & ~((speed < p.min_speed) | (speed > p.max_speed))
+        heave, dedrifted = heave_without_drift(heave, c["t_s"], tid, log.fixes.t_s, log.fixes.altitude_m,
+                                               fix_quality=log.fixes.quality, use=in_work,
+                                               min_duration_s=p.heave_drift_min_track)
     aligned = tine_depth(d, c["frame_pitch_rad"], heave, dist, tid, lead)
     moved = f"moved {lead:g} m back to the tine with the frame IMU"
     if dedrifted:

@@ -92,11 +92,12 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     root = np.random.SeedSequence(seed)
     terrain_seq, *field_seqs = root.spawn(1 + int(fields))
     terrain_seed = int(terrain_seq.generate_state(1)[0])
-    truths, noise_seeds = [], []
+    truths, noise_seeds, altitude_seeds = [], [], []
     for fs in field_seqs:
-        truth_seq, noise_seq = fs.spawn(2)
+        truth_seq, noise_seq, altitude_seq = fs.spawn(3)  # the first two as before a third was asked for
         truths.append(realise_truth(s, rng=np.random.default_rng(truth_seq)))
         noise_seeds.append(noise_seq)
+        altitude_seeds.append(altitude_seq)
     need = {"uncontrolled": any(c in cases for c in ("depth_ignored", "depth_corrected")),
             "controlled": any(c in cases for c in ("controlled", "noise_free"))}
     driven = {}
@@ -115,7 +116,8 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
         for name, lines in driven.items():
             cj = controller_json if name == "controlled" else None
             rec = simulate_records(s, truth, lines.rows(j * n_lines, (j + 1) * n_lines),
-                                   rng=np.random.default_rng(noise_seeds[j]), controller_json=cj)
+                                   rng=np.random.default_rng(noise_seeds[j]), controller_json=cj,
+                                   altitude_rng=np.random.default_rng(altitude_seeds[j]))
             if out is not None and j == 0:
                 log_path = out / f"survey-{name}.sqlite"
                 if log_path.exists():

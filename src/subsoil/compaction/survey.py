@@ -244,12 +244,14 @@ class SurveyRecords:
 
 
 def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *, rng: np.random.Generator,
-                     controller_json: dict | None) -> SurveyRecords:
+                     controller_json: dict | None, altitude_rng: np.random.Generator | None = None) -> SurveyRecords:
     """Sample the truth along the lines and add the loggers' noise (see module docstring).
 
     Line ``i`` runs east for even ``i`` and west for odd ``i`` (back and forth), at northing
     ``line_positions(sv)[i]`` from the field's south-west corner; lines follow each other in time
-    with ``turn_time`` between them.
+    with ``turn_time`` between them. ``altitude_rng`` draws the GNSS altitude's noise (default: a
+    stream spawned from ``rng``, which leaves ``rng``'s own draws as they were; a caller that maps
+    the same noise seed in several cases passes its own, so every case gets the same altitude).
     """
     from ..machine import load_machine  # noqa: PLC0415 (only the sensor's lead, for the log's meta)
 
@@ -274,7 +276,7 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
     # the antenna's altitude: the field's, plus the frame's vertical motion (the antenna rides the same
     # tractor; its own lever arm to the tractor's pitch is not modelled), plus RTK noise. A stream of its
     # own (spawned: the parent's draws stay as they were)
-    alt_rng = rng.spawn(1)[0]
+    alt_rng = rng.spawn(1)[0] if altitude_rng is None else altitude_rng
     for i in range(n_lines):
         east = i % 2 == 0
         x_tine = lines.s_m if east else sv.field_length - lines.s_m

@@ -255,8 +255,9 @@ def test_a_frame_imu_moves_the_wheel_reading_to_the_tine(capsys, tmp_path):
         obj = json.loads(capsys.readouterr().out)
         means[name] = obj["grid"]["bulk_density_mean"]
         if name == "imu":
-            assert obj["depth_method"] == (f"moved {lead:g} m back to the tine with the frame IMU (its heave drift "
-                                           f"taken out against the GNSS altitude on {s.survey.lines} tracks)")
+            # (no tractor-body motion in these lines and no altitude noise: the GGA altitude is constant,
+            # so the drift fit leaves the heave as it is)
+            assert obj["depth_method"] == f"moved {lead:g} m back to the tine with the frame IMU"
             # the first half metre of each line has no reading over the tine's place yet: counted apart
             per_line = int(np.sum(base.s_m < lead))
             assert obj["counts"]["before_sensor"] == s.survey.lines * per_line and obj["counts"]["nan_values"] == 0

@@ -24,9 +24,10 @@ The drift can be taken out line by line where the log's GGA carries a real altit
 altitude rise at the same mean rate (the field's slope times the speed), and the least-squares slope
 of ``heave - altitude`` against time is the drift rate. RTK's centimetre altitude noise averages out
 over a line if it is white (3 cm at 10 Hz over 60 s: ~7e-5 m/s, 0.07 mm over a 1 s lead; real RTK
-altitude errors are correlated over minutes, so expect more). The simulated survey and sim backend
-give the antenna the frame's own vertical motion, the best case: a real antenna on the cab does not
-follow the hitch.
+altitude errors are correlated over minutes, so expect more). The antenna rides the tractor, the
+IMU the implement: the hitch's stroke is in the heave and not in the altitude (the simulated survey
+and sim backend model that), so a controller that trends the hitch over a line leaves its trend in
+the fitted rate.
 """
 
 from __future__ import annotations

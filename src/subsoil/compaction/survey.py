@@ -198,13 +198,14 @@ class LineRecords:
     setpoint_depth_m: float
     frame_pitch_rad: np.ndarray | None = None  # truth, before the IMU's errors
     tine_height_m: np.ndarray | None = None
+    body_height_m: np.ndarray | None = None  # the tractor body at the tine (the antenna's ride), truth
 
     def rows(self, start: int, stop: int) -> "LineRecords":
         """Lines ``start:stop`` only (e.g. one field of a batch driven together)."""
         cut = (lambda a: None if a is None else a[start:stop])
         return LineRecords(self.s_m, self.depth_true_m[start:stop], self.depth_measured_m[start:stop],
                            self.command_v[start:stop], cut(self.lvdt_v), cut(self.ultrasonic_m), self.setpoint_depth_m,
-                           cut(self.frame_pitch_rad), cut(self.tine_height_m))
+                           cut(self.frame_pitch_rad), cut(self.tine_height_m), cut(self.body_height_m))
 
 
 def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, machine=None, field=None) -> LineRecords:
@@ -225,7 +226,7 @@ def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, mac
     s = s - s[0]
     return LineRecords(s, np.asarray(res.depth_true_m), np.asarray(res.depth_measured_m), np.asarray(res.command_v),
                        getattr(res, "lvdt_v", None), getattr(res, "ultrasonic_m", None), float(res.setpoint_depth_m),
-                       np.asarray(res.frame_pitch_rad), np.asarray(res.tine_height_m))
+                       np.asarray(res.frame_pitch_rad), np.asarray(res.tine_height_m), np.asarray(res.body_height_m))
 
 
 def _start_time(sv: SurveyParams) -> _dt.datetime:
@@ -273,9 +274,9 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
         cols["ultrasonic_m"] = []
     nmea: list = []
     events: list = []
-    # the antenna's altitude: the field's, plus the frame's vertical motion (the antenna rides the same
-    # tractor; its own lever arm to the tractor's pitch is not modelled), plus RTK noise. A stream of its
-    # own (spawned: the parent's draws stay as they were)
+    # the antenna's altitude: the field's, plus the tractor body's vertical motion at the antenna
+    # (``antenna_to_tine`` ahead of the tine; the hitch's stroke moves the implement, not the cab), plus
+    # RTK noise. A stream of its own (spawned: the parent's draws stay as they were)
     alt_rng = rng.spawn(1)[0] if altitude_rng is None else altitude_rng
     for i in range(n_lines):
         east = i % 2 == 0
@@ -289,7 +290,10 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
         ant_e = e0 + x_tine + sv.antenna_to_tine * np.sin(h) + sv.gnss_noise * rng.standard_normal(n)
         ant_n = n0 + y_tine + sv.antenna_to_tine * np.cos(h) + sv.gnss_noise * rng.standard_normal(n)
         lat, lon = from_utm(ant_e, ant_n, crs)
-        motion = (lines.tine_height_m[i] - lines.tine_height_m[i, 0]) if lines.tine_height_m is not None else 0.0
+        motion = 0.0
+        if lines.body_height_m is not None and lines.frame_pitch_rad is not None:
+            body = lines.body_height_m[i] + sv.antenna_to_tine * lines.frame_pitch_rad[i]
+            motion = body - body[0]
         alt = sv.origin_altitude + motion + sv.gnss_vertical_noise * alt_rng.standard_normal(n)
         t = i * (duration + sv.turn_time) + np.arange(n) * dt
         events.append((float(t[0]), "line", {"index": i, "northing_m": float(ys[i]),

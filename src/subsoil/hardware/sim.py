@@ -6,7 +6,8 @@ conversion the loop needs is the twin's own wheel calibration, so the loop measu
 the simulator's controller path does. The twin has no hitch status: ``saturated`` is reported when
 the hitch sits on an end stop. The pass ends (``StopIteration``) when the tine reaches its length.
 With a :class:`SimGnss` the backend also emits NMEA GGA and RMC sentences of the tine's position on a
-straight pass (the antenna offset is not modelled), so a sim log exports to a GeoPackage like a
+straight pass (the antenna offset is not modelled: the fixes and their altitude are of the tractor
+body at the tine's place; the altitude does not follow the hitch's stroke), so a sim log exports to a GeoPackage like a
 survey log does. With :class:`~subsoil.sensors.imu.FrameImuErrors` it reports a frame IMU too: the
 twin's frame pitch and the tine's height since the start, with the IMU's errors (one line of
 :func:`~subsoil.sensors.imu.draw_frame_imu_errors`, drawn for the whole pass up front), so
@@ -107,6 +108,7 @@ class SimBackend:
         self.gnss = gnss
         self.closed = False
         self._y_start = float(self._readings.tine_height_m[0])
+        self._body_start = float(self._readings.body_height_m[0])
         self._imu = None
         if imu is not None:
             from ..sensors.imu import draw_frame_imu_errors  # noqa: PLC0415
@@ -129,7 +131,7 @@ class SimBackend:
         pos = float(r.hitch_position_v[0])
         at_stop = pos <= self._v_min or pos >= self._v_max
         x0 = float(r.x_m[0]) - self.twin.speed * float(r.t_s)  # constant speed: x(t) = x0 + v t
-        motion = float(r.tine_height_m[0]) - self._y_start
+        motion = float(r.body_height_m[0]) - self._body_start  # the antenna rides the tractor, not the hitch
         nmea = () if self.gnss is None else self.gnss.sentences(float(r.t_s), lambda t: x0 + self.twin.speed * t, motion)
         imu = {}
         if self._imu is not None:

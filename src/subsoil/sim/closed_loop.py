@@ -30,7 +30,7 @@ class PassResult:
     x_m: np.ndarray               # (n,) tine position along the line
     setpoint_depth_m: float
     depth_true_m: np.ndarray
-    depth_measured_m: np.ndarray  # what the controller saw
+    depth_measured_m: np.ndarray  # the sensor's depth (what the controller saw, unless given a measurement)
     command_v: np.ndarray
     surface_m: np.ndarray         # soil surface under the tine
     lvdt_v: np.ndarray
@@ -41,6 +41,7 @@ class PassResult:
     hitch_position_v: np.ndarray
     frame_pitch_rad: np.ndarray   # truth: what a frame IMU measures, before its errors
     tine_height_m: np.ndarray     # truth: absolute tine height (m, up)
+    body_height_m: np.ndarray     # truth: the tractor body at the tine, without the hitch's stroke (m, up)
 
     def rows(self, index: slice) -> "PassResult":
         """The records of the fields ``index`` (a slice of the batch)."""
@@ -84,7 +85,7 @@ def run_pass(machine: Machine, field: FieldParams, controller: Controller | None
     pending = [np.full(batch, hp.v_nominal)] * settings.computation_delay
     rec = {k: np.empty((batch, (n + decim - 1) // decim)) for k in (
         "depth_true_m", "depth_measured_m", "command_v", "surface_m", "lvdt_v", "ultrasonic_m", "draught_n",
-        "moisture_pct", "bulk_density", "hitch_position_v", "frame_pitch_rad", "tine_height_m")}
+        "moisture_pct", "bulk_density", "hitch_position_v", "frame_pitch_rad", "tine_height_m", "body_height_m")}
     t = np.empty(rec["command_v"].shape[1])
     x = np.empty_like(t)
     r = twin.readings()
@@ -105,7 +106,7 @@ def run_pass(machine: Machine, field: FieldParams, controller: Controller | None
                                 ("lvdt_v", r.lvdt_v), ("ultrasonic_m", r.ultrasonic_m), ("draught_n", r.draught_n),
                                 ("moisture_pct", r.moisture_pct), ("bulk_density", r.bulk_density),
                                 ("hitch_position_v", r.hitch_position_v), ("frame_pitch_rad", r.frame_pitch_rad),
-                                ("tine_height_m", r.tine_height_m)):
+                                ("tine_height_m", r.tine_height_m), ("body_height_m", r.body_height_m)):
                 rec[name][:, j] = value
         if k < n - 1:
             r = twin.advance(applied, 1.0 / fs)

@@ -74,6 +74,7 @@ class Readings:
     hitch_position_v: np.ndarray  # lower-link position, volt-equivalents
     frame_pitch_rad: np.ndarray   # pitch of the frame (points ahead of the tine rise by a * pitch), truth
     tine_height_m: np.ndarray     # absolute height of the tine tip on the field's datum (m, up), truth
+    body_height_m: np.ndarray     # the same without the hitch's stroke: the tractor body at the tine (m, up)
 
 
 class Twin:
@@ -169,6 +170,8 @@ class Twin:
 
         self._frame_rows = {name: frame_row(self._ahead[name]) for name in ("wheel", "ultrasonic")}
         self._pitch_row = frame_row(1.0) - frame_row(0.0)  # a frame point 1 m ahead rises by the pitch
+        self._body_row = self._y_row.copy()
+        self._body_row[0] = 0.0  # the hitch's stroke (state 0) moves the implement, not the tractor
         # the hitch's limits on the states (x - v_nominal, xdot) the linear model uses
         self._bounds = self._hitch.limits(machine.hitch.v_nominal)
         self.reset()
@@ -394,6 +397,7 @@ class Twin:
             hitch_position_v=self.state[:, 0] + self.machine.hitch.v_nominal,
             frame_pitch_rad=self.state @ self._pitch_row,
             tine_height_m=self._y0 + self.state @ self._y_row,
+            body_height_m=self._y0 + self.state @ self._body_row,
         )
 
 

@@ -13,6 +13,7 @@ from .config import build, param, read_preset
 from .plant.hitch import Hitch, HitchParams
 from .plant.tractor import Tractor, TractorParams
 from .sensors.fusion import FusionParams
+from .sensors.imu import FrameImuParams
 from .sensors.ultrasonic import UltrasonicParams
 from .sensors.wheel import WheelParams
 
@@ -49,6 +50,7 @@ class Machine:
     wheel_sensor: WheelParams
     ultrasonic: UltrasonicParams
     sinkage_fusion: FusionParams
+    frame_imu: FrameImuParams
 
     def hitch_model(self) -> Hitch:
         return Hitch(self.hitch)

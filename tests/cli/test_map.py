@@ -224,8 +224,9 @@ def test_a_frame_imu_moves_the_wheel_reading_to_the_tine(capsys, tmp_path):
     from subsoil.machine import load_machine
 
     s = noiseless(small_settings())
-    s = dataclasses.replace(s, survey=dataclasses.replace(s.survey, imu_pitch_noise=0.0, imu_pitch_bias_sd=0.0,
-                                                          imu_heave_noise=0.0, imu_heave_drift_sd=0.0))
+    from subsoil.sensors.imu import FrameImuParams
+
+    perfect_imu = dataclasses.replace(load_machine(), frame_imu=FrameImuParams(0.0, 0.0, 0.0, 0.0))
     lead = load_machine().wheel_sensor.ahead_of_tine
     base = synthetic_lines(s.survey)
     t = base.s_m / s.survey.speed
@@ -240,7 +241,7 @@ def test_a_frame_imu_moves_the_wheel_reading_to_the_tine(capsys, tmp_path):
     truth = realise_truth(s, rng=np.random.default_rng(11))
     means = {}
     for name, ln in (("imu", lines), ("exact", exact)):
-        rec = simulate_records(s, truth, ln, rng=np.random.default_rng(12), controller_json=None)
+        rec = simulate_records(s, truth, ln, rng=np.random.default_rng(12), controller_json=None, machine=perfect_imu)
         write_survey_log(tmp_path / f"{name}.sqlite", rec)
     from importlib import resources
 

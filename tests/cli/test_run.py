@@ -219,14 +219,16 @@ def test_a_drifting_imu_on_a_sim_run_is_put_right_by_the_gnss_altitude(tmp_path,
     from subsoil.compaction.process import process_log, read_log
     from subsoil.compaction.settings import load_mapping_settings
 
-    text = (resources.files("subsoil") / "presets" / "realtime" / "default.toml").read_text()
+    text = (resources.files("subsoil") / "presets" / "machines" / "nh8160-subsoiler.toml").read_text()
+    imu_at = text.index("[frame_imu]")
     bias = {}
     for name, drift in (("perfect", 0.0), ("drifting", 0.01)):
         preset = tmp_path / f"{name}.toml"
-        edited = re.sub(r"(imu_(pitch_noise|pitch_bias_sd|heave_noise) = \{ value = )[0-9.e-]+", r"\g<1>0.0", text)
-        preset.write_text(re.sub(r"(imu_heave_drift_sd = \{ value = )[0-9.e-]+", rf"\g<1>{drift}", edited))
+        section = re.sub(r"((pitch_noise|pitch_bias_sd|heave_noise) = \{ value = )[0-9.e-]+", r"\g<1>0.0", text[imu_at:])
+        section = re.sub(r"(heave_drift_sd = \{ value = )[0-9.e-]+", rf"\g<1>{drift}", section)
+        preset.write_text(text[:imu_at] + section)
         path = tmp_path / f"{name}.sqlite"
-        assert main(["run", "--fast", "--duration", "40", "--seed", "3", "--controller", "pidf", "--realtime",
+        assert main(["run", "--fast", "--duration", "40", "--seed", "3", "--controller", "pidf", "--preset",
                      str(preset), "--log", str(path)]) == 0
         p = load_mapping_settings().processing
         for fix in (True, False):

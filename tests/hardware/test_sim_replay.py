@@ -151,7 +151,7 @@ def test_sim_frame_imu_is_the_twins_frame_plus_the_imu_errors(tmp_path):
     # start, plus one line of the IMU error model drawn up front: exactly, cycle by cycle
     from subsoil.sensors.imu import draw_frame_imu_errors
 
-    errors = RT.sim.imu_errors()
+    errors = MACHINE.frame_imu
     path, stats, seen = sim_run(tmp_path, seconds=3.0, imu=errors, imu_seed=5)
     with RunLogReader(path) as r:
         c = r.cycles()
@@ -170,7 +170,7 @@ def test_sim_frame_imu_is_the_twins_frame_plus_the_imu_errors(tmp_path):
 
 
 def test_a_replay_replays_the_frame_imu(tmp_path):
-    path, _, _ = sim_run(tmp_path, seconds=2.0, imu=RT.sim.imu_errors())
+    path, _, _ = sim_run(tmp_path, seconds=2.0, imu=MACHINE.frame_imu)
     replay = ReplayBackend(path)
     clock = VirtualClock()
     with RunLogWriter(tmp_path / "again.sqlite", meta={"rate_hz": RATE}, commit_interval_s=0.2) as log:
@@ -194,9 +194,9 @@ def test_a_perfect_frame_imu_moves_the_sim_wheel_reading_to_the_tine(tmp_path):
     # with the IMU's errors zeroed the aligned depth follows the tine better than the wheel as read
     # (a wrong sign of pitch or heave in the backend would make it worse)
     from subsoil.compaction.align import tine_depth
-    from subsoil.sensors.imu import FrameImuErrors
+    from subsoil.sensors.imu import FrameImuParams
 
-    path, _, _ = sim_run(tmp_path, seconds=30.0, imu=FrameImuErrors(0.0, 0.0, 0.0, 0.0))
+    path, _, _ = sim_run(tmp_path, seconds=30.0, imu=FrameImuParams(0.0, 0.0, 0.0, 0.0))
     with RunLogReader(path) as r:
         c = r.cycles()
     aligned = tine_depth(c["depth_measured_m"], c["frame_pitch_rad"], c["frame_heave_m"], RT.sim.speed * c["t_s"],
@@ -210,7 +210,7 @@ def test_a_perfect_frame_imu_moves_the_sim_wheel_reading_to_the_tine(tmp_path):
 def test_a_version_1_log_replays_without_an_imu(tmp_path):
     import sqlite3
 
-    path, stats, _ = sim_run(tmp_path, seconds=1.0, imu=RT.sim.imu_errors())
+    path, stats, _ = sim_run(tmp_path, seconds=1.0, imu=MACHINE.frame_imu)
     db = sqlite3.connect(path)  # what a version-1 writer made: no IMU columns
     db.execute("ALTER TABLE cycles DROP COLUMN frame_pitch_rad")
     db.execute("ALTER TABLE cycles DROP COLUMN frame_heave_m")

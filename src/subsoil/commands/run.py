@@ -210,7 +210,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
 
             start_utc = _dt.datetime.now(_dt.timezone.utc)
             gnss = SimGnss(rt.sim, start_utc, speed, np.random.default_rng(np.random.SeedSequence([seed, 1])))
-            backend = SimBackend(twin, 1.0 / rate, gnss=gnss, imu=rt.sim.imu_errors(),
+            backend = SimBackend(twin, 1.0 / rate, gnss=gnss, imu=machine.frame_imu,
                                  imu_rng=np.random.default_rng(np.random.SeedSequence([seed, 2])))
             meta_extra["start_time"] = start_utc.isoformat()
             conversion = backend.conversion()

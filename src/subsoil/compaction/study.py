@@ -117,7 +117,7 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
             cj = controller_json if name == "controlled" else None
             rec = simulate_records(s, truth, lines.rows(j * n_lines, (j + 1) * n_lines),
                                    rng=np.random.default_rng(noise_seeds[j]), controller_json=cj,
-                                   altitude_rng=np.random.default_rng(altitude_seeds[j]))
+                                   altitude_rng=np.random.default_rng(altitude_seeds[j]), machine=machine)
             if out is not None and j == 0:
                 log_path = out / f"survey-{name}.sqlite"
                 if log_path.exists():

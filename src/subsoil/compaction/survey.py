@@ -32,7 +32,7 @@ from scipy.interpolate import RegularGridInterpolator
 from ..config import build, param
 from ..errors import DataError
 from ..plant.soil import SoilParams, draught_n, realise_soil_grid
-from ..sensors.imu import FrameImuErrors, draw_frame_imu_errors
+from ..sensors.imu import draw_frame_imu_errors
 from .georef import from_utm, to_utm, utm_crs
 from .nmea import format_gga, format_rmc
 from .settings import read_compaction_preset
@@ -68,10 +68,6 @@ class SurveyParams:
     depth_sensor: str = param("", choices=("wheel", "ultrasonic"))
     field_preset: str = param("", doc="field preset of the terrain (surface, clods, ...)")
     machine_preset: str = param("", doc="machine preset")
-    imu_pitch_noise: float = param("rad", ge=0, doc="frame IMU: white noise on each logged pitch")
-    imu_pitch_bias_sd: float = param("rad", ge=0, doc="frame IMU: mounting misalignment (one per survey)")
-    imu_heave_noise: float = param("m", ge=0, doc="frame IMU: white noise on each logged heave")
-    imu_heave_drift_sd: float = param("m/s", ge=0, doc="frame IMU: heave drift rate (one per line)")
 
 
 @dataclass(frozen=True)
@@ -245,7 +241,8 @@ class SurveyRecords:
 
 
 def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *, rng: np.random.Generator,
-                     controller_json: dict | None, altitude_rng: np.random.Generator | None = None) -> SurveyRecords:
+                     controller_json: dict | None, altitude_rng: np.random.Generator | None = None,
+                     machine=None) -> SurveyRecords:
     """Sample the truth along the lines and add the loggers' noise (see module docstring).
 
     Line ``i`` runs east for even ``i`` and west for odd ``i`` (back and forth), at northing
@@ -253,8 +250,12 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
     with ``turn_time`` between them. ``altitude_rng`` draws the GNSS altitude's noise (default: a
     stream spawned from ``rng``, which leaves ``rng``'s own draws as they were; a caller that maps
     the same noise seed in several cases passes its own, so every case gets the same altitude).
+    ``machine`` (default: the survey's ``machine_preset``) gives the frame IMU's errors and the depth
+    sensor's lead.
     """
-    from ..machine import load_machine  # noqa: PLC0415 (only the sensor's lead, for the log's meta)
+    from ..machine import load_machine  # noqa: PLC0415 (only the IMU and the sensor's lead)
+
+    machine = machine or load_machine(s.survey.machine_preset)
 
     sv, soil = s.survey, s.soil
     ys = line_positions(sv)
@@ -324,23 +325,22 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
             read = cycles["depth_true_m"][i] + sv.depth_check_sd * rng.standard_normal()
             events.append((float(cycles["t_s"][i]), "depth_check", {"depth_m": float(read)}))
     if lines.frame_pitch_rad is not None:
-        cycles.update(_frame_imu(sv, lines, dt, rng))
+        cycles.update(_frame_imu(machine.frame_imu, lines, dt, rng))
     cycles["mode"] = np.full(cycles["t_s"].size, "auto" if controller_json is not None else "manual", dtype=object)
     meta = {"kind": "compaction-survey", "field_origin_utm": [e0, n0], "crs": f"EPSG:{crs.to_epsg()}",
             "field_size_m": [sv.field_length, sv.field_width], "line_northings_m": ys.tolist(),
             "machine_preset": sv.machine_preset, "field_preset": sv.field_preset, "controller": controller_json,
             "depth_sensor": sv.depth_sensor,
-            "depth_sensor_ahead_of_tine_m": load_machine(sv.machine_preset).sensor_ahead_of_tine(sv.depth_sensor),
+            "depth_sensor_ahead_of_tine_m": machine.sensor_ahead_of_tine(sv.depth_sensor),
             "start_time": start.isoformat()}
     return SurveyRecords(cycles, nmea, events, meta)
 
 
-def _frame_imu(sv: SurveyParams, lines: LineRecords, dt: float, rng: np.random.Generator) -> dict:
+def _frame_imu(imu, lines: LineRecords, dt: float, rng: np.random.Generator) -> dict:
     """What a frame IMU above the tine logs (:mod:`subsoil.sensors.imu`), heave zero at each line's
     start. Drawn after every other logger noise, so adding the IMU left those draws as they were."""
     n_lines, n = lines.frame_pitch_rad.shape
-    errors = FrameImuErrors(sv.imu_pitch_noise, sv.imu_pitch_bias_sd, sv.imu_heave_noise, sv.imu_heave_drift_sd)
-    pitch_err, heave_err = draw_frame_imu_errors(errors, n_lines, n, dt, rng)
+    pitch_err, heave_err = draw_frame_imu_errors(imu, n_lines, n, dt, rng)
     pitch = lines.frame_pitch_rad + pitch_err
     heave = lines.tine_height_m - lines.tine_height_m[:, :1] + heave_err
     return {"frame_pitch_rad": pitch.ravel(), "frame_heave_m": heave.ravel()}

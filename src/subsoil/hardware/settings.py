@@ -90,17 +90,6 @@ class SimRunSettings:
     origin_lat: float = param("deg", ge=-80, le=84, doc="latitude of the pass start (UTM range)")
     origin_lon: float = param("deg", ge=-180, le=180, doc="longitude of the pass start")
     heading: float = param("deg", ge=0, lt=360, doc="pass direction, clockwise from north")
-    imu_pitch_noise: float = param("rad", ge=0, doc="frame IMU: white noise on each pitch reading")
-    imu_pitch_bias_sd: float = param("rad", ge=0, doc="frame IMU: mounting misalignment (one per run)")
-    imu_heave_noise: float = param("m", ge=0, doc="frame IMU: white noise on each heave reading")
-    imu_heave_drift_sd: float = param("m/s", ge=0, doc="frame IMU: heave drift rate (one per run)")
-
-    def imu_errors(self):
-        """The frame IMU's error model of a sim run (:mod:`subsoil.sensors.imu`)."""
-        from ..sensors.imu import FrameImuErrors  # noqa: PLC0415
-
-        return FrameImuErrors(self.imu_pitch_noise, self.imu_pitch_bias_sd, self.imu_heave_noise,
-                              self.imu_heave_drift_sd)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ the hitch sits on an end stop. The pass ends (``StopIteration``) when the tine r
 With a :class:`SimGnss` the backend also emits NMEA GGA and RMC sentences of the tine's position on a
 straight pass (the antenna offset is not modelled: the fixes and their altitude are of the tractor
 body at the tine's place; the altitude does not follow the hitch's stroke), so a sim log exports to a GeoPackage like a
-survey log does. With :class:`~subsoil.sensors.imu.FrameImuErrors` it reports a frame IMU too: the
+survey log does. With :class:`~subsoil.sensors.imu.FrameImuParams` (the machine's ``[frame_imu]``) it reports a frame IMU too: the
 twin's frame pitch and the tine's height since the start, with the IMU's errors (one line of
 :func:`~subsoil.sensors.imu.draw_frame_imu_errors`, drawn for the whole pass up front), so
 ``subsoil map`` can move the wheel's reading to the tine on a sim log as on a survey log.

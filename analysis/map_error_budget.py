@@ -35,7 +35,7 @@ from subsoil.sim.trials import fresh_seed
 
 
 def _true_depth(log, p):
-    return np.asarray(log.cycles["depth_true_m"], float), "true depth (oracle)", 0
+    return process.MeasuredDepth(np.asarray(log.cycles["depth_true_m"], float), "true depth (oracle)", 0, False)
 
 
 def _known_offset(log, depth_m=None):

@@ -103,7 +103,7 @@ def heave_without_drift(heave_m, t_s, track_id, fix_t_s, fix_altitude_m, *, fix_
         fix_t, fix_alt = ft[span], fa[span]
         # only cycles next to a kept fix: the altitude is interpolated between neighbouring fixes, never
         # across a stretch of dropped (float) fixes nor beyond the ends
-        step = np.median(np.diff(fix_t)) if fix_t.size > 1 else 0.0
+        step = np.median(np.diff(fix_t))  # the fix interval (at least _MIN_FIXES fixes here)
         k = np.clip(np.searchsorted(fix_t, t[fit]), 1, fix_t.size - 1)
         near = np.minimum(np.abs(t[fit] - fix_t[k - 1]), np.abs(fix_t[k] - t[fit])) <= step
         fit = fit[near & (t[fit] >= fix_t[0]) & (t[fit] <= fix_t[-1]) & (fix_t[k] - fix_t[k - 1] <= 2 * step)]

@@ -27,14 +27,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from pyproj import CRS
 
 from ..csvtable import existing_file, read_table
 from ..errors import DataError
-from .clean import gate_mask, thin_windows, trim_mask, window_means
 from .align import heave_without_drift, tine_depth
+from .clean import gate_mask, thin_windows, trim_mask, window_means
 from .depth import fix_speed_m_s, median_window_samples, running_median_depth, track_distance, track_ids
 from .georef import from_utm, place_tine
 from .model import DraughtModel
@@ -43,7 +44,7 @@ from .settings import ProcessingParams
 
 __all__ = ["CSV_REQUIRED", "CSV_OPTIONAL", "CompactionLog", "read_log", "Samples", "process_log",
            "DEPTH_SOURCES", "sinkage_offset", "depth_checks_from_events", "filtered_depth", "measured_depth",
-           "has_frame_imu", "IMU_COLUMNS"]
+           "has_frame_imu", "IMU_COLUMNS", "MeasuredDepth"]
 
 CSV_REQUIRED = ("t_s", "lat_deg", "lon_deg", "depth_m", "draught_n", "moisture_pct")
 CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "altitude_m", "setpoint_depth_m", "depth_check_m",
@@ -219,26 +220,33 @@ def sensor_lead_m(log: CompactionLog) -> float:
                           f"({exc}); set [processing] align_to_tine = false to map it as logged") from None
 
 
-def measured_depth(log: CompactionLog, p: ProcessingParams) -> tuple[np.ndarray, str, int]:
-    """The depth the map uses before the sinkage correction, per cycle [m]; how it was made; and how
-    many cycles have no depth only because the sensor had not yet been over the tine's place. The
-    logged depth goes through the running median (:func:`filtered_depth`), then, with a frame IMU in
-    the log and ``p.align_to_tine``, is moved from the sensor to the tine (:mod:`subsoil.compaction.align`)."""
+class MeasuredDepth(NamedTuple):
+    """What :func:`measured_depth` made of the logged depth."""
+
+    depth_m: np.ndarray  # per cycle, before the sinkage correction
+    method: str  # how it was made, for the user
+    before_sensor: int  # cycles without a depth only because the sensor had not been over the tine's place
+    imu_aligned: bool  # moved to the tine with the frame IMU
+
+
+def measured_depth(log: CompactionLog, p: ProcessingParams) -> MeasuredDepth:
+    """The depth the map uses before the sinkage correction. The logged depth goes through the
+    running median (:func:`filtered_depth`), then, with a frame IMU in the log and ``p.align_to_tine``,
+    is moved from the sensor to the tine (:mod:`subsoil.compaction.align`)."""
     align = p.align_to_tine and has_frame_imu(log)
     track = _track(log, p) if align or p.depth_median_length > 0 else None  # once for both
     d = filtered_depth(log, p, track)
     how = f"running median over {p.depth_median_length:g} m of track" if p.depth_median_length > 0 else ""
     if not align or track is None:
-        return d, how, 0
+        return MeasuredDepth(d, how, 0, False)
     tid, dist, _ = track
     lead = sensor_lead_m(log)
     c = log.cycles
     heave, dedrifted = c["frame_heave_m"], 0
     if p.heave_drift_from_gnss and len(log.fixes):
-        # the fit uses the cycles with the tine in work (the depth and speed gates, on the logged depth)
+        # the fit uses the cycles with the tine in work: the map's speed and depth gates, on the logged depth
         raw = np.asarray(c["depth_measured_m"], float)
-        speed = np.asarray(c.get("speed_m_s", np.full(raw.size, np.nan)), float)
-        in_work = (raw >= p.min_depth) & (raw <= p.max_depth) & ~((speed < p.min_speed) | (speed > p.max_speed))
+        in_work, _ = gate_mask(c.get("speed_m_s", np.full(raw.size, np.nan)), raw, p)
         heave, dedrifted = heave_without_drift(heave, c["t_s"], tid, log.fixes.t_s, log.fixes.altitude_m,
                                                fix_quality=log.fixes.quality, use=in_work,
                                                min_duration_s=p.heave_drift_min_track)
@@ -248,7 +256,7 @@ def measured_depth(log: CompactionLog, p: ProcessingParams) -> tuple[np.ndarray,
         moved += f" (its heave drift taken out against the GNSS altitude on {dedrifted} tracks)"
     before = int(np.sum(np.isfinite(d) & np.isnan(aligned) & np.isfinite(np.asarray(c["frame_pitch_rad"], float))
                         & np.isfinite(np.asarray(c["frame_heave_m"], float))))
-    return aligned, f"{how}, {moved}" if how else moved, before
+    return MeasuredDepth(aligned, f"{how}, {moved}" if how else moved, before, True)
 
 
 def read_log(path: str | Path) -> CompactionLog:
@@ -325,10 +333,6 @@ class Samples:
         return f"skipped {self.bad_records} bad records ({', '.join(parts)}); mapped the other {len(self)}"
 
 
-def _track_ids(t_s: np.ndarray, gap_s: float) -> np.ndarray:
-    return np.concatenate([[0], np.cumsum(np.diff(t_s) > gap_s)]) if t_s.size else np.zeros(0)
-
-
 def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
                 reference_depth_m: float | None = None, depth_source: str = "measured",
                 depth_offset_m: float | None = None) -> Samples:
@@ -345,8 +349,8 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
         raise DataError(f"reference depth must be > 0 m, got {d_ref:g}")
     cyc = {k: np.asarray(v, float) for k, v in log.cycles.items()}
     n_total = cyc["t_s"].size
-    measured, depth_how, n_before = (measured_depth(log, p) if depth_source == "measured"
-                                     else (cyc["depth_measured_m"], "", 0))
+    measured, depth_how, n_before, imu_aligned = (measured_depth(log, p) if depth_source == "measured"
+                                                  else MeasuredDepth(cyc["depth_measured_m"], "", 0, False))
     offset, n_checks, offset_se = sinkage_offset(log, measured)
     offset_from = "depth checks"
     if depth_offset_m is not None:
@@ -357,7 +361,6 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
         depth = measured - offset
     else:
         depth, offset, n_checks, offset_se, offset_from = cyc["setpoint_depth_m"], 0.0, 0, float("nan"), "none"
-    imu_aligned = depth_source == "measured" and p.align_to_tine and has_frame_imu(log)
     counts = {"cycles": n_total, "depth_checks": n_checks, "malformed_rows": log.malformed_rows,
               "nmea_malformed": log.fixes.counts.malformed, "nmea_no_fix": log.fixes.counts.no_fix}
     finite = np.isfinite(cyc["t_s"]) & np.isfinite(cyc["draught_n"]) & np.isfinite(cyc["moisture_pct"]) \
@@ -384,18 +387,18 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
     d_used = depth[idx]
     rho_at_depth = model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used)
     rho_ref = rho_at_depth - p.depth_gradient * (d_used - d_ref)
-    # how the mapped density moves with the depth used, d(rho_ref)/dd: a sinkage correction wrong by e
-    # moves every sample by about -slope e. Central difference of the inverted model, exact for the
-    # polynomial-in-depth family up to quadratic terms (and to O(h^2) beyond)
-    h = _DEPTH_STEP_M
-    slope = (model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used + h)
-             - model.bulk_density(cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx], d_used - h)) / (2 * h) \
-        - p.depth_gradient
     trim = trim_mask(rho_ref, p.trim_sd)
     counts["trimmed"] = int((~trim).sum())
     idx, e, n, head, qual, hdop = idx[trim], e[trim], n[trim], head[trim], qual[trim], hdop[trim]
-    rho_at_depth, rho_ref, d_used, slope = rho_at_depth[trim], rho_ref[trim], d_used[trim], slope[trim]
-    window = thin_windows(e, n, p.thin_spacing, _track_ids(cyc["t_s"][idx], p.max_gnss_gap))
+    rho_at_depth, rho_ref, d_used = rho_at_depth[trim], rho_ref[trim], d_used[trim]
+    # how the mapped density moves with the depth used, d(rho_ref)/dd: a sinkage correction wrong by e
+    # moves every sample by about -slope e. Central difference of the inverted model, exact for the
+    # polynomial-in-depth family up to quadratic terms (and to O(h^2) beyond)
+    draught_kn, w = cyc["draught_n"][idx] / N_PER_KN, cyc["moisture_pct"][idx]
+    h = _DEPTH_STEP_M
+    slope = (model.bulk_density(draught_kn, w, d_used + h) - model.bulk_density(draught_kn, w, d_used - h)) / (2 * h) \
+        - p.depth_gradient
+    window = thin_windows(e, n, p.thin_spacing, track_ids(cyc["t_s"][idx], p.max_gnss_gap))
     lat, lon = from_utm(e, n, place.crs)
     points = {"easting_m": e, "northing_m": n, "lat_deg": lat, "lon_deg": lon}
     for k, v in cyc.items():

@@ -18,7 +18,6 @@ is changed.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 
@@ -29,9 +28,8 @@ from subsoil.compaction.model import load_draught_model
 from subsoil.compaction.settings import load_mapping_settings
 from subsoil.compaction.survey import load_survey_settings
 from subsoil.controllers.factory import from_json
-from subsoil.design.controller_json import design_controller
-from subsoil.machine import load_machine
-from subsoil.sim.trials import fresh_seed
+
+from survey_sets import survey_sets  # this folder's shared set-up (run as a script)
 
 
 def _true_depth(log, p):
@@ -58,14 +56,7 @@ def _replaced(**functions):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sets", type=int, default=2)
-    ap.add_argument("--fields", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=None, help="seeds of the sets follow from it (default: fresh)")
-    args = ap.parse_args()
-    seed = fresh_seed() if args.seed is None else args.seed
-    seeds = np.random.SeedSequence(seed).generate_state(args.sets).tolist()
-    obj = design_controller(load_machine().hitch_model().tool_height_tf(), "pidf")
+    args, seed, seeds, obj = survey_sets(__doc__.splitlines()[0], default_sets=2)
     survey, model, mapping = load_survey_settings(), load_draught_model(), load_mapping_settings()
     quiet = dataclasses.replace(survey, soil=dataclasses.replace(survey.soil, load_cell_noise=0.0,
                                                                  moisture_sensor_noise=0.0))

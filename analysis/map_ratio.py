@@ -10,30 +10,19 @@ over all fields together.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-
-import numpy as np
 
 from subsoil.compaction import study
 from subsoil.compaction.model import load_draught_model
 from subsoil.compaction.settings import load_mapping_settings
 from subsoil.compaction.survey import load_survey_settings
 from subsoil.controllers.factory import from_json
-from subsoil.design.controller_json import design_controller
-from subsoil.machine import load_machine
-from subsoil.sim.trials import fresh_seed
+
+from survey_sets import survey_sets  # this folder's shared set-up (run as a script)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sets", type=int, default=5)
-    ap.add_argument("--fields", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=None, help="seeds of the sets follow from it (default: fresh)")
-    args = ap.parse_args()
-    seed = fresh_seed() if args.seed is None else args.seed
-    seeds = np.random.SeedSequence(seed).generate_state(args.sets).tolist()
-    obj = design_controller(load_machine().hitch_model().tool_height_tf(), "pidf")
+    args, seed, seeds, obj = survey_sets(__doc__.splitlines()[0], default_sets=5)
     survey, model = load_survey_settings(), load_draught_model()
     print(f"seed {seed}: {args.sets} sets of {args.fields} fields; RMSE in Mg m^-3")
     print("set seed | IMU | (a) | (b) | (c) | noise-free | c/nf | c<b<a on | depth error (c) mm")

@@ -1,6 +1,8 @@
 import os
+import sqlite3
 
 import matplotlib
+import pytest
 from hypothesis import settings
 
 matplotlib.use("Agg")
@@ -10,3 +12,16 @@ matplotlib.use("Agg")
 settings.register_profile("ci", derandomize=True)
 if os.environ.get("CI"):
     settings.load_profile("ci")
+
+
+@pytest.fixture
+def as_version_1_log():
+    """Turn a run log into what a version-1 writer made: no frame IMU columns, user_version 1."""
+    def downgrade(path) -> None:
+        db = sqlite3.connect(path)
+        db.execute("ALTER TABLE cycles DROP COLUMN frame_pitch_rad")
+        db.execute("ALTER TABLE cycles DROP COLUMN frame_heave_m")
+        db.execute("PRAGMA user_version = 1")
+        db.commit()
+        db.close()
+    return downgrade

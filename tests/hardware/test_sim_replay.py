@@ -207,16 +207,9 @@ def test_a_perfect_frame_imu_moves_the_sim_wheel_reading_to_the_tine(tmp_path):
     assert np.std(aligned_err) < 0.85 * np.std(raw_err), (np.std(aligned_err), np.std(raw_err))
 
 
-def test_a_version_1_log_replays_without_an_imu(tmp_path):
-    import sqlite3
-
+def test_a_version_1_log_replays_without_an_imu(tmp_path, as_version_1_log):
     path, stats, _ = sim_run(tmp_path, seconds=1.0, imu=MACHINE.frame_imu)
-    db = sqlite3.connect(path)  # what a version-1 writer made: no IMU columns
-    db.execute("ALTER TABLE cycles DROP COLUMN frame_pitch_rad")
-    db.execute("ALTER TABLE cycles DROP COLUMN frame_heave_m")
-    db.execute("PRAGMA user_version = 1")
-    db.commit()
-    db.close()
+    as_version_1_log(path)
     replay = ReplayBackend(path)
     clock = VirtualClock()
     with RunLogWriter(tmp_path / "again.sqlite", meta={"rate_hz": RATE}, commit_interval_s=0.2) as log:

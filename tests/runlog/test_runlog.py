@@ -71,16 +71,11 @@ def test_file_is_wal_and_versioned(tmp_path):
         db.close()
 
 
-def test_a_version_1_log_reads_the_imu_columns_as_null(tmp_path):
+def test_a_version_1_log_reads_the_imu_columns_as_null(tmp_path, as_version_1_log):
     path = tmp_path / "v1.sqlite"
     with RunLogWriter(path, commit_interval_s=0.2) as log:
         log.cycle(**_row(0))
-    db = sqlite3.connect(path)  # what a version-1 writer made: no IMU columns
-    db.execute("ALTER TABLE cycles DROP COLUMN frame_pitch_rad")
-    db.execute("ALTER TABLE cycles DROP COLUMN frame_heave_m")
-    db.execute("PRAGMA user_version = 1")
-    db.commit()
-    db.close()
+    as_version_1_log(path)
     with RunLogReader(path) as r:
         c = r.cycles(["t_s", "frame_pitch_rad", "fault", "frame_heave_m"])
     assert c["t_s"].tolist() == [0.0] and np.isnan(c["frame_pitch_rad"]).all() and np.isnan(c["frame_heave_m"]).all()

@@ -178,15 +178,12 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
 def summarise(results: list[FieldResult]) -> dict:
     """Mean, min and max RMSE per case over fields, how often (c) < (b) < (a) held, and under
     ``depth_error_m`` the mean, min and max RMS depth error per case."""
-    out: dict = {}
-    for case in CASES:
-        v = np.array([r.rmse[case] for r in results if r.rmse[case] is not None], float)
-        out[case] = None if v.size == 0 else {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
-    out["depth_error_m"] = {}
-    for case in CASES[:3]:
-        v = np.array([r.depth_error_m.get(case) for r in results if r.depth_error_m.get(case) is not None], float)
-        out["depth_error_m"][case] = (None if v.size == 0 else
-                                      {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())})
+    def spread(values) -> dict | None:
+        v = np.array([x for x in values if x is not None], float)
+        return None if v.size == 0 else {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
+
+    out: dict = {case: spread(r.rmse[case] for r in results) for case in CASES}
+    out["depth_error_m"] = {case: spread(r.depth_error_m.get(case) for r in results) for case in CASES[:3]}
     order = [r for r in results if None not in (r.rmse["depth_ignored"], r.rmse["depth_corrected"], r.rmse["controlled"])]
     out["ordered_fraction"] = (float(np.mean([r.rmse["controlled"] < r.rmse["depth_corrected"] < r.rmse["depth_ignored"]
                                               for r in order])) if order else None)

@@ -118,7 +118,7 @@ class SimBackend:
             # one reading per control period for the whole pass (and the cycle the tine passes its end)
             n = int(math.ceil(twin.length / twin.speed / self.period_s)) + 2
             pitch, heave = draw_frame_imu_errors(imu, 1, n, self.period_s, imu_rng)
-            self._imu = (pitch[0], heave[0], self._y_start)
+            self._imu = (pitch[0], heave[0])
 
     def conversion(self) -> DepthConversion:
         """Volts -> depth with the twin's calibration and wheel geometry."""
@@ -135,12 +135,12 @@ class SimBackend:
         nmea = () if self.gnss is None else self.gnss.sentences(float(r.t_s), lambda t: x0 + self.twin.speed * t, motion)
         imu = {}
         if self._imu is not None:
-            pitch_err, heave_err, y0 = self._imu
+            pitch_err, heave_err = self._imu
             k = int(round(float(r.t_s) / self.period_s))
             if k >= pitch_err.size:
                 raise RuntimeError(f"frame IMU errors drawn for {pitch_err.size} cycles, asked for cycle {k}")
             imu = {"frame_pitch_rad": float(r.frame_pitch_rad[0]) + pitch_err[k],
-                   "frame_heave_m": float(r.tine_height_m[0]) - y0 + heave_err[k]}
+                   "frame_heave_m": float(r.tine_height_m[0]) - self._y_start + heave_err[k]}
         return SensorFrame(t_s=float(r.t_s), lvdt_v=float(r.lvdt_v[0]), ultrasonic_m=float(r.ultrasonic_m[0]),
                            draught_n=float(r.draught_n[0]), moisture_pct=float(r.moisture_pct[0]),
                            speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]), saturated=at_stop,

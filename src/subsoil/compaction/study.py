@@ -89,6 +89,9 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     # it cannot know is how the gradient varies over the field (zones.depth_gradient_sd)
     mapping = dataclasses.replace(mapping, processing=dataclasses.replace(
         mapping.processing, depth_gradient=s.soil.bulk_density_depth_gradient))
+    from ..machine import load_machine  # noqa: PLC0415
+
+    machine = machine or load_machine(s.survey.machine_preset)  # once: every drive and every log uses it
     root = np.random.SeedSequence(seed)
     terrain_seq, *field_seqs = root.spawn(1 + int(fields))
     terrain_seed = int(terrain_seq.generate_state(1)[0])

@@ -15,6 +15,7 @@ One function per section; ``run_demo`` strings them together.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -61,6 +62,7 @@ class _Run:
     seed: int
     progress: object
     summary: dict
+    designs: dict = dataclasses.field(default_factory=dict)  # kind -> controller JSON of section 3
 
 
 def run_demo(out: str | Path, *, preset: str = "nh8160-subsoiler", runs: int | None = None, seed: int | None = None,
@@ -150,7 +152,7 @@ def _design_section(run: _Run, ident):
     for kind in DESIGNED:
         obj = design_controller(ident.model, kind, fs=run.settings.control_rate,
                                 limits={"v_min": hp.v_min, "v_max": hp.v_max}, v_nominal=hp.v_nominal)
-        designs[kind] = obj
+        designs[kind] = run.designs[kind] = obj
         save_model(run.out / "controllers" / f"{kind}.json", obj)
         plot_design(obj, run.out / "controllers" / f"{kind}.png")
         controllers[kind] = from_json(obj)
@@ -250,8 +252,6 @@ def _bound_std(plant, uncontrolled, settings) -> float:
 def _sensitivity(run: _Run, controllers: dict) -> list[str]:
     """Field A again, the same fields, with no stalks under the wheel and/or the wheel beside the tine
     instead of ahead of it: where the twin's controlled figures part from the paper's."""
-    import dataclasses
-
     from ..commands._controllers import design_for_machine
     from ..controllers.factory import from_json
     from ..plant.field import load_field
@@ -322,7 +322,7 @@ def _survey_section(run: _Run, fields: int) -> list[str]:
 
     run.progress(f"      the compaction survey: {fields} random fields, three cases, mapped")
     s, mapping, model = load_survey_settings(), load_mapping_settings(), load_draught_model()
-    pidf = json.loads((run.out / "controllers" / "pidf.json").read_text())  # section 3's design, fresh state
+    pidf = run.designs["pidf"]  # section 3's design; from_json below gives it fresh run-time state
     results = run_study(s, mapping, model, seed=run.seed, fields=fields, controller=from_json(pidf),
                         controller_json=pidf, out_dir=run.out / "survey", machine=run.machine)
     m = summarise(results)

@@ -2,9 +2,12 @@
 
 For each hardware backend (``isobus`` over the rig's slcan adapter, ``analog`` through its IIO DAC) a
 ``subsoil rig`` process serves the twin and ``subsoil run`` drives it in real time; ``subsoil run
---backend sim --fast`` drives the same twin (field, seed, speed) on a virtual clock. The depth figures
+--backend sim --fast`` drives the same twin (field, seed, speed) on a virtual clock, as the same
+machine: for ``isobus`` a tractor commanded over ISOBUS (``--command-link isobus``: the hitch command
+message every 100 ms in 0.4 % steps), for ``analog`` an analogue valve (``direct``). The depth figures
 (range, robust range and SD of the measured depth after the settling time, ``sim/metrics.py``) must
-agree within 10 %; each log is then mapped with ``subsoil map`` (GeoTIFF and GeoPackage).
+agree within 10 %; each log is then mapped with ``subsoil map`` (GeoTIFF and GeoPackage). The
+``isobus`` rig is also shown against the direct sim run: the difference the message itself makes.
 
     .venv/bin/python benchmarks/rig_vs_sim.py [--duration 60] [--seed 11] [--controller pidf]
 """
@@ -27,6 +30,8 @@ from subsoil.sim.metrics import depth_metrics
 from subsoil.sim.settings import load_sim_settings
 
 FIGURES = ("range_m", "robust_range_m", "std_m")
+#: The sim run of the same machine as each rig backend (``--command-link``).
+SIM_OF = {"isobus": "sim-isobus", "analog": "sim"}
 
 
 def cli(*argv: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -96,34 +101,38 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(args.keep or d)
         tmp.mkdir(parents=True, exist_ok=True)
-        sim_log = tmp / "sim.sqlite"
-        out = cli("run", "--fast", "--seed", str(args.seed), "--controller", args.controller, "--duration",
-                  str(args.duration), "--log", str(sim_log), "--json")
-        if out.returncode != 0:
-            raise SystemExit(out.stderr)
+        logs = {}
+        for name, link in (("sim", "direct"), ("sim-isobus", "isobus")):
+            logs[name] = tmp / f"{name}.sqlite"
+            out = cli("run", "--fast", "--seed", str(args.seed), "--controller", args.controller, "--duration",
+                      str(args.duration), "--command-link", link, "--log", str(logs[name]), "--json")
+            if out.returncode != 0:
+                raise SystemExit(out.stderr)
         from subsoil.hardware.rig.settings import load_rig
 
         step_rate = load_rig().twin.step_rate
         rigs = {b: on_rig(tmp, b, args) for b in args.backends}
-        logs = {"sim": sim_log, **{b: log for b, (log, _) in rigs.items()}}
-        figs = {"sim": figures(sim_log), **{b: figures(log, truth, step_rate) for b, (log, truth) in rigs.items()}}
+        figs = {name: figures(log) for name, log in logs.items()}
+        figs.update({b: figures(log, truth, step_rate) for b, (log, truth) in rigs.items()})
+        logs.update({b: log for b, (log, _) in rigs.items()})
         print(f"\n{args.duration:g} s, {args.controller}, field-a, seed {args.seed}; depth after the settling time")
         ok = True
         for which in ("measured", "true"):
             print(f"{which} depth:")
-            print(f"  {'backend':<8} {'cycles':>6} {'auto':>5} " + " ".join(f"{k[:-2]:>12}" for k in FIGURES)
-                  + "   ratio to sim (range, robust, sd)")
+            print(f"  {'backend':<10} {'cycles':>6} {'auto':>5} " + " ".join(f"{k[:-2]:>12}" for k in FIGURES)
+                  + "   ratio to its sim (range, robust, sd)   ratio to the direct sim")
             for name, f in figs.items():
                 m = f[which]
-                ratios = [m[k] / figs["sim"][which][k] for k in FIGURES]
-                ok &= name == "sim" or all(abs(r - 1) <= 0.10 for r in ratios)
-                print(f"  {name:<8} {f['cycles']:>6} {f['auto']:>5.2f} " + " ".join(f"{m[k] * 1e3:>9.2f} mm" for k in FIGURES)
-                      + "   " + ", ".join(f"{r:.3f}" for r in ratios))
+                ratios = {ref: [m[k] / figs[ref][which][k] for k in FIGURES] for ref in (SIM_OF.get(name, name), "sim")}
+                ok &= name not in SIM_OF or all(abs(r - 1) <= 0.10 for r in ratios[SIM_OF[name]])
+                own = ", ".join(f"{r:.3f}" for r in ratios[SIM_OF.get(name, name)]) if name in SIM_OF else "-"
+                print(f"  {name:<10} {f['cycles']:>6} {f['auto']:>5.2f} " + " ".join(f"{m[k] * 1e3:>9.2f} mm" for k in FIGURES)
+                      + f"   {own:<37}  " + ", ".join(f"{r:.3f}" for r in ratios["sim"]))
         for name, log in logs.items():
             out = cli("map", str(log), "--out", str(tmp / f"map-{name}"), "--json")
             files = sorted(p.name for p in (tmp / f"map-{name}").iterdir()) if out.returncode == 0 else out.stderr.strip()
             print(f"map {name}: {files}")
-        print("within 10 % of the sim backend:", "yes" if ok else "NO")
+        print("each rig backend within 10 % of the sim backend of the same machine:", "yes" if ok else "NO")
 
 
 if __name__ == "__main__":

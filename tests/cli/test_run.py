@@ -50,6 +50,23 @@ def test_json_summary_keys(tmp_path, capsys):
     assert obj["log"] == str(tmp_path / "a.sqlite")
 
 
+def test_a_sim_run_as_an_isobus_tractor_logs_its_command_link_and_moves_the_hitch_less_often(tmp_path, capsys):
+    logs = {}
+    for link in ("direct", "isobus"):
+        logs[link] = tmp_path / f"{link}.sqlite"
+        run_json(capsys, ["run", "--fast", "--duration", "2", "--seed", "5", "--controller", "pidf",
+                          "--command-link", link, "--log", str(logs[link]), "--json"])
+    with RunLogReader(logs["direct"]) as r:
+        assert r.meta["metadata"]["command_link"] == "direct"
+        direct = r.cycles()
+    with RunLogReader(logs["isobus"]) as r:
+        assert r.meta["metadata"]["command_link"] == "isobus"
+        linked = r.cycles()
+    # the same field and seed: the first reading (before any command) is the same, the later ones are not
+    assert direct["depth_measured_m"][0] == linked["depth_measured_m"][0]
+    assert not np.array_equal(direct["depth_measured_m"], linked["depth_measured_m"])
+
+
 def test_replay_of_a_sim_log_is_identical(sim_log, capsys):
     obj = run_json(capsys, ["run", "--backend", "replay", "--replay", str(sim_log), "--log", "none", "--json"])
     assert obj["cycles"] == 60
@@ -131,6 +148,8 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
     (["run", "--backend", "isobus", "--field", "field-b"],
      "subsoil run: error: --field applies to --backend sim only, not isobus"),
     (["run", "--fast", "--replay", "x.sqlite"], "subsoil run: error: --replay applies to --backend replay only, not sim"),
+    (["run", "--backend", "isobus", "--command-link", "isobus"],
+     "subsoil run: error: --command-link applies to --backend sim only, not isobus"),
     (["run", "--fast", "--interface", "virtual"],
      "subsoil run: error: --interface applies to --backend isobus only, not sim"),
     (["run", "--backend", "replay", "--replay", "x.sqlite", "--seed", "0"],

@@ -18,7 +18,7 @@ from rt_helpers import LINEAR
 
 import subsoil.hardware as hw_pkg
 from subsoil.controllers.safety import SafetySupervisor
-from subsoil.hardware.isobus import HitchCodec, HitchStatus, IsobusBackend, open_bus
+from subsoil.hardware.isobus import HeldCommand, HitchCodec, HitchStatus, IsobusBackend, open_bus
 from subsoil.hardware.loop import ControlLoop
 from subsoil.hardware.settings import load_realtime
 from subsoil.hardware.tractor_ecu import HitchWorldSensors, TractorEcuSimulator
@@ -177,6 +177,10 @@ def test_the_loops_write_sends_the_fresh_command_at_once():
         got = [pct for _, pct in ecu.commands[before:]]
         # every third write from the first: 0, 3, 6, 9, 12 (each one 100 ms after the previous send)
         assert got == [codec.quantise(codec.percent_from_volts(commands_v[k])) for k in (0, 3, 6, 9, 12)]
+        # the sim backend's model of the message sends by the same rule, and holds what the tractor got
+        link = HeldCommand(settings)
+        held = [link.hold(v, k / 30) for k, v in enumerate(commands_v)]
+        assert [codec.percent_from_volts(h) for h in held[::3]] == pytest.approx(got, abs=1e-9)
     finally:
         backend.close()
         ecu.stop()

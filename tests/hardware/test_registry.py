@@ -33,6 +33,7 @@ def test_every_declared_option_is_a_run_option_and_the_common_ones_reach_every_b
     ("isobus", RunOptions(field="field-b"), "--field applies to --backend sim only, not isobus"),
     ("sim", RunOptions(replay="x.sqlite"), "--replay applies to --backend replay only, not sim"),
     ("replay", RunOptions(fast=True), "--fast applies to --backend sim only, not replay"),
+    ("isobus", RunOptions(command_link="isobus"), "--command-link applies to --backend sim only, not isobus"),
 ])
 def test_an_option_the_backend_does_not_read_is_refused(backend, options, message):
     with pytest.raises(ConfigError) as err:

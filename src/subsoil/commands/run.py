@@ -29,7 +29,7 @@ from pathlib import Path
 
 from ..config import default_preset
 from ..errors import ConfigError, DataError, SpecError
-from ..hardware.registry import BACKENDS, INTERFACES, RunOptions
+from ..hardware.registry import BACKENDS, COMMAND_LINKS, INTERFACES, RunOptions
 from ._common import add_json, add_preset, check_positive, emit, progress, seed_number
 
 
@@ -60,6 +60,9 @@ def register(sub) -> None:
     p.add_argument("--speed", type=float, default=None, metavar="M/S", help="forward speed of the sim backend")
     p.add_argument("--seed", type=seed_number, default=None, help="sim backend: repeat a field (default fresh, logged)")
     p.add_argument("--fast", action="store_true", help="sim: run faster than real time (virtual clock)")
+    p.add_argument("--command-link", default=None, choices=COMMAND_LINKS,
+                   help="sim: how the twin's hitch gets the command: direct (an analogue valve, the default) or "
+                        "isobus (an ISOBUS tractor: the hitch command message every 100 ms, in 0.4 %% steps)")
     p.add_argument("--replay", default=None, metavar="LOG", help="replay backend: the run log to feed back")
     p.add_argument("--realtime", default="default", metavar="NAME|FILE", help="realtime preset (loop, safety, bus)")
     p.add_argument("--force", action="store_true",
@@ -153,8 +156,8 @@ def run(args) -> int:
         return _run(args, stack)
 
 
-_OPTION_NAMES = ("rate", "duration", "setpoint", "field", "speed", "seed", "fast", "replay", "interface",
-                 "channel", "sensors")
+_OPTION_NAMES = ("rate", "duration", "setpoint", "field", "speed", "seed", "fast", "command_link", "replay",
+                 "interface", "channel", "sensors")
 
 
 def _options(args, controller: dict | None) -> RunOptions:

@@ -88,7 +88,7 @@ from .isobus_network import AddressClaimer, NetworkManager, frame_id, parse_fram
 from .j1939 import Name, value_range
 from .settings import IsobusSettings
 
-__all__ = ["HitchCodec", "HitchStatus", "received_at", "IsobusBackend", "SensorSource", "LIMIT_STATUS",
+__all__ = ["HitchCodec", "HitchStatus", "HeldCommand", "received_at", "IsobusBackend", "SensorSource", "LIMIT_STATUS",
            "IN_WORK", "EXIT_REASON", "NOTIFIER_POLL_S", "load_dbc", "open_bus"]
 
 #: Rear hitch position limit status values (3 bits, SPN 5151).
@@ -191,6 +191,7 @@ class HitchCodec:
         sig = self.status_msg.get_signal_by_name
         self._position, self._force, self._draft = sig("RearHitchPosition"), sig("RearNominalLowerLinkForce"), \
             sig("RearDraft")
+        self._command = self.command_msg.get_signal_by_name("RearHitchPositionCommand")
 
     # --- mapping ------------------------------------------------------------------------------
     def percent_from_volts(self, volts: float) -> float:
@@ -208,6 +209,14 @@ class HitchCodec:
         scale = self._position.scale
         return round(pct / scale) * scale
 
+    def _command_raw(self, volts: float) -> int:
+        return round(self.percent_from_volts(volts) / self._command.scale)
+
+    def received_volts(self, volts: float) -> float:
+        """The set point a tractor holds for a command of ``volts``: the command frame's byte (clamped
+        to 0-100 %, in the message's steps) read back into volts, as the tractor's ECU reads it."""
+        return self.volts_from_percent(self._command_raw(volts) * self._command.scale)
+
     # --- commands -----------------------------------------------------------------------------
     def command_frame(self, volts: float, source: int) -> can.Message:
         """Hitch and PTO Commands from ``source`` with ``volts`` as the rear hitch position; the rest "not available".
@@ -215,8 +224,7 @@ class HitchCodec:
         J1939 marks a field not available with all ones, written here as raw values.
         """
         raw = {s.name: (1 << s.length) - 1 for s in self.command_msg.signals}
-        scale = self.command_msg.get_signal_by_name("RearHitchPositionCommand").scale
-        raw["RearHitchPositionCommand"] = round(self.percent_from_volts(volts) / scale)
+        raw["RearHitchPositionCommand"] = self._command_raw(volts)
         data = self.command_msg.encode(raw, scaling=False, strict=False)
         return can.Message(arbitration_id=frame_id(self.settings.priority, self.command_pgn, source),
                            is_extended_id=True, data=data)
@@ -281,6 +289,28 @@ class SensorSource(Protocol):
 
     def read(self) -> SensorFrame:
         ...
+
+
+class HeldCommand:
+    """The hitch set point an ISOBUS tractor holds, modelled without a bus (the twin as that tractor).
+
+    The command goes out by :class:`IsobusBackend`'s rule: a write sends when the previous command
+    left at least ``loop_send_gap`` ago (every third cycle of a 30 Hz loop). The tractor then holds
+    what the frame carries (:meth:`HitchCodec.received_volts`: 0-100 %, 0.4 % steps) until the next
+    one. Left out, as small against a 100 ms period: the frame's time on the bus (about 0.5 ms at
+    250 kbit/s) and the receiving ECU's latency; and the repeat of a loop slower than 10 Hz.
+    """
+
+    def __init__(self, settings: IsobusSettings) -> None:
+        self.codec, self.gap = HitchCodec(settings), settings.loop_send_gap
+        self.sent_at: float | None = None
+        self.held_v: float | None = None
+
+    def hold(self, command_v: float, t_s: float) -> float:
+        """The set point [V] the tractor holds after the loop writes ``command_v`` at time ``t_s`` [s]."""
+        if self.sent_at is None or t_s - self.sent_at >= self.gap:
+            self.held_v, self.sent_at = self.codec.received_volts(command_v), t_s
+        return self.held_v
 
 
 class IsobusBackend:
@@ -407,8 +437,7 @@ class IsobusBackend:
                 self.last_sent_time = now
 
     def _repeat_loop(self) -> None:
-        s = self.settings
-        gap = s.command_period + s.command_early
+        gap = self.settings.repeat_gap
         while not self._stop.is_set():
             with self._send_lock:
                 last = self.last_sent_time
@@ -453,7 +482,7 @@ class IsobusBackend:
             else:
                 self._command_v, self._command_time = float(command_v), self.clock()
         if command_v is not None and math.isfinite(command_v):
-            self._send_due(self.settings.command_period - self.settings.command_early)
+            self._send_due(self.settings.loop_send_gap)
 
     def close(self) -> None:
         if self._closed:

@@ -9,12 +9,13 @@ run's length and the metadata for the log.
 
 Each entry declares the options it reads (:attr:`BackendEntry.options`); an option given to a backend
 that does not read it would be silently ignored, so :func:`check_options` refuses it, naming the
-backends that do read it. An option's name is the command line's flag without ``--``.
+backends that do read it. An option's name is the command line's flag without ``--``, with ``_`` for ``-``.
 
 ========= ========================================================= ==============================
 backend   machine                                                   options (besides the common)
 ========= ========================================================= ==============================
-sim       the digital twin (:mod:`subsoil.hardware.sim`)            field, speed, seed, fast
+sim       the digital twin (:mod:`subsoil.hardware.sim`)            field, speed, seed, fast,
+                                                                    command_link
 replay    a recorded run log fed back (:mod:`.replay`)              replay
 isobus    hitch over ISOBUS (:mod:`.isobus`); ``virtual``: an       interface, channel, sensors
           in-process simulated tractor, else the sensors preset
@@ -36,13 +37,15 @@ from dataclasses import dataclass, field
 from ..errors import ConfigError, DataError
 
 __all__ = ["RunOptions", "RunContext", "BuiltBackend", "BackendEntry", "BACKENDS", "COMMON_OPTIONS",
-           "INTERFACES", "DEFAULT_DURATION_S", "register_backend", "backend_names", "backends_reading",
+           "INTERFACES", "COMMAND_LINKS", "DEFAULT_DURATION_S", "register_backend", "backend_names", "backends_reading",
            "check_options", "open_backend"]
 
 #: Run length when none is given (s): a minute of work.
 DEFAULT_DURATION_S = 60.0
 #: python-can interfaces the isobus backend opens ("virtual" carries a simulated tractor in-process).
 INTERFACES = ("virtual", "socketcan", "slcan")
+#: How the sim backend's hitch receives the command: ``direct`` (an analogue valve) or ``isobus``.
+COMMAND_LINKS = ("direct", "isobus")
 #: Options every backend reads.
 COMMON_OPTIONS = ("controller", "rate", "duration", "setpoint")
 
@@ -64,6 +67,7 @@ class RunOptions:
     speed: float | None = None
     seed: int | None = None
     fast: bool = False
+    command_link: str | None = None
     replay: str | None = None
     interface: str | None = None
     channel: str | None = None
@@ -177,7 +181,7 @@ def check_options(name: str, options: RunOptions) -> None:
         if option in COMMON_OPTIONS or option in entry.options:
             continue
         readers = " or ".join(backends_reading(option))
-        raise ConfigError(f"--{option} applies to --backend {readers} only, not {name}")
+        raise ConfigError(f"--{option.replace('_', '-')} applies to --backend {readers} only, not {name}")
 
 
 def open_backend(name: str, options: RunOptions, ctx: RunContext) -> BuiltBackend:
@@ -229,12 +233,24 @@ def _build_sim(options: RunOptions, ctx: RunContext) -> BuiltBackend:
     start_utc = _dt.datetime.now(_dt.timezone.utc)
     gnss = SimGnss(rt.sim, start_utc, speed, seed)
     backend = SimBackend(twin, 1.0 / rate, gnss=gnss, imu=machine.frame_imu,
-                         imu_rng=generator("frame imu", seed))
+                         imu_rng=generator("frame imu", seed), command_link=_command_link(options, ctx))
     ctx.stack.callback(backend.close)
     return BuiltBackend(backend, rate, setpoint, backend.conversion(), ctrl, duration,
                         virtual_clock=VirtualClock() if options.fast else None,
                         meta={"start_time": start_utc.isoformat(), "field": field_name, "speed_m_s": speed,
-                              "seed": seed})
+                              "seed": seed, "command_link": options.command_link or "direct"})
+
+
+def _command_link(options: RunOptions, ctx: RunContext):
+    """The sim hitch's command link: None (direct), or the ISOBUS message model of the realtime preset."""
+    link = options.command_link or "direct"
+    if link not in COMMAND_LINKS:
+        raise ConfigError(f"--command-link {link!r}: must be one of {', '.join(COMMAND_LINKS)}")
+    if link == "direct":
+        return None
+    from .isobus import HeldCommand  # noqa: PLC0415
+
+    return HeldCommand(ctx.realtime.isobus)
 
 
 # --- replay -------------------------------------------------------------------------------------------
@@ -363,7 +379,7 @@ def _build_analog(options: RunOptions, ctx: RunContext) -> BuiltBackend:
 
 
 register_backend(BackendEntry("sim", "the digital twin, in real time or faster (--fast)",
-                              ("field", "speed", "seed", "fast"), _build_sim))
+                              ("field", "speed", "seed", "fast", "command_link"), _build_sim))
 register_backend(BackendEntry("isobus", "a tractor's hitch over ISOBUS (CAN)", ("interface", "channel", "sensors"),
                               _build_isobus))
 register_backend(BackendEntry("analog", "a hitch valve driven by a voltage from an IIO DAC", ("sensors",),

@@ -76,6 +76,16 @@ class IsobusSettings:
             raise ConfigError(f"isobus: need address_first <= address_last, got {self.address_first}, "
                               f"{self.address_last}")
 
+    @property
+    def loop_send_gap(self) -> float:
+        """Shortest time after a command that the loop's write sends the next one (s)."""
+        return self.command_period - self.command_early
+
+    @property
+    def repeat_gap(self) -> float:
+        """Time without a send after which the held command is repeated (s)."""
+        return self.command_period + self.command_early
+
 
 @dataclass(frozen=True)
 class AnalogSettings:

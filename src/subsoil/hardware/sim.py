@@ -12,6 +12,11 @@ survey log does. With :class:`~subsoil.sensors.imu.FrameImuParams` (the machine'
 twin's frame pitch and the tine's height since the start, with the IMU's errors (one line of
 :func:`~subsoil.sensors.imu.draw_frame_imu_errors`, drawn for the whole pass up front), so
 ``subsoil map`` can move the wheel's reading to the tine on a sim log as on a survey log.
+
+The command reaches the twin's hitch at once, as a voltage to an analogue valve does (the paper's
+tractor). With a ``command_link`` (:class:`~subsoil.hardware.isobus.HeldCommand`) the twin is a
+tractor commanded over ISOBUS instead: the hitch gets a new set point only when the command message
+goes out, every 100 ms, in the message's 0.4 % steps.
 """
 
 from __future__ import annotations
@@ -95,12 +100,14 @@ class SimBackend:
     twin : Twin
     period_s : float
         Control period (s); a whole number of the twin's plant steps.
+    command_link : HeldCommand, optional
+        What the hitch holds of each command (module docstring); None: the command itself.
     """
 
     name = "sim"
 
     def __init__(self, twin, period_s: float, *, gnss: SimGnss | None = None, imu=None,
-                 imu_rng: np.random.Generator | None = None) -> None:
+                 imu_rng: np.random.Generator | None = None, command_link=None) -> None:
         if twin.batch != 1:
             raise ValueError("the sim backend drives one field (batch=1)")
         steps = period_s / twin.dt
@@ -112,6 +119,7 @@ class SimBackend:
         self.twin, self.period_s = twin, float(period_s)
         self._readings = twin.readings()
         self._last_v = twin.machine.hitch.v_nominal
+        self.command_link = command_link
         hp = twin.machine.hitch
         self._v_min, self._v_max = hp.v_min, hp.v_max
         self.gnss = gnss
@@ -160,7 +168,12 @@ class SimBackend:
             return
         # no command: the hitch valve keeps its last set point (what a real hitch does when the
         # implement stops commanding and the tractor has not yet taken over)
-        v = self._last_v if command_v is None or not math.isfinite(command_v) else float(command_v)
+        if command_v is None or not math.isfinite(command_v):
+            v = self._last_v
+        elif self.command_link is None:
+            v = float(command_v)
+        else:
+            v = self.command_link.hold(float(command_v), float(self._readings.t_s))
         self._last_v = v
         self._readings = self.twin.advance(np.array([v]), self.period_s)
 

@@ -18,6 +18,11 @@ ever makes the depth read deeper) moves the estimate only of the fields whose in
 rejected field's variance a little optimistic until the next accepted reading. A non-finite reading
 is skipped for its field the same way. The offsets of the IMU's pitch and the GNSS altitude are set
 from their first reading (they absorb the start's static pitch and the datum).
+
+A ``smoother`` (:class:`~subsoil.estimation.smoother.FixedLagSmoother`) attached to the filter is told
+each scalar update (its row, ``P c``, ``S``, the innovations and which fields used them) and each
+prediction (the filtered state and covariance before it), in order: it carries the past depths'
+estimates from those quantities, so it needs nothing of the filter stored and repeats none of its algebra.
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ class TineEstimator:
         self._lower, self._upper = model.hitch_bounds
         self._q = model.process_covariance()
         self._a = sparse.csr_matrix(model.A)  # a delay line: one entry per row but the machine's
+        self.smoother = None  # told every update and prediction (module docstring)
         self.reset()
 
     def reset(self) -> None:
@@ -81,6 +87,8 @@ class TineEstimator:
             with np.errstate(invalid="ignore"):
                 use &= (nu >= -row.gate[0] * sd) & (nu <= row.gate[1] * sd)
         self.innovations.setdefault(row.name, []).append(np.where(use, nu / np.sqrt(s), np.nan))
+        if self.smoother is not None:
+            self.smoother.row_update(row, pc, s, nu, use)
         if not use.any():
             return
         k = pc / s
@@ -92,6 +100,8 @@ class TineEstimator:
         """One control sample ahead with the command the hitch receives (V, absolute)."""
         m = self.model
         u = np.broadcast_to(np.asarray(command_v, float), (self.batch,)) - m.v_nominal
+        if self.smoother is not None:
+            self.smoother.predicting(self.x, self.P)
         self.x = (self._a @ self.x.T).T + u[:, None] * m.B[None, :]
         hitch = self.x[:, :2]
         np.maximum(hitch, self._lower, out=hitch)

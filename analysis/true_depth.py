@@ -16,7 +16,7 @@ how many of its 95 % intervals hold the true depth, its error's sd against the s
 share of fields whose wheel innovations pass a Ljung-Box test at 1 % (20 lags), with their standard
 deviation (1 if the filter's variance is right) and lag-1 autocorrelation (0 if white).
 
-    .venv/bin/python analysis/true_depth.py [--runs 20] [--seed S] [--white-wheel]
+    .venv/bin/python analysis/true_depth.py [--runs 20] [--seed S] [--white-wheel] [--ground random_walk]
     .venv/bin/python analysis/true_depth.py --identify --runs 20 --seed 101   # the [wheel_error] tables
 """
 
@@ -34,7 +34,7 @@ from subsoil.design.for_machine import design_for_machine
 from subsoil.design.lqg import design_lqg
 from subsoil.estimation.model import tine_model
 from subsoil.estimation.noise_id import fit_wheel_error, wheel_error
-from subsoil.estimation.settings import load_estimation
+from subsoil.estimation.settings import GROUND_MODELS, load_estimation
 from subsoil.estimation.whiteness import ljung_box
 from subsoil.machine import load_machine
 from subsoil.plant.field import load_field
@@ -124,6 +124,8 @@ def main() -> None:
     ap.add_argument("--only", default=None, help="configurations to run, by number in CONFIGS (e.g. 0,4)")
     ap.add_argument("--white-wheel", action="store_true",
                     help="the estimator without the wheel's identified error (white wheel_noise): the 'before'")
+    ap.add_argument("--ground", choices=GROUND_MODELS, default=None,
+                    help="the estimator's ground model (default the preset's; random_walk: the 'before')")
     ap.add_argument("--identify", action="store_true", help="fit the wheel's error instead (the preset's tables)")
     args = ap.parse_args()
     seed = fresh_seed() if args.seed is None else args.seed
@@ -145,6 +147,8 @@ def main() -> None:
         est = load_estimation(field=trial.field)
         if args.white_wheel:
             est = dataclasses.replace(est, wheel_error=None)
+        if args.ground is not None:
+            est = dataclasses.replace(est, ground_model=args.ground)
         curve = bound_curve(machine, field, speed_m_s=trial.speed_m_s, fs=settings.control_rate,
                             setpoint_m=settings.setpoint_depth, sensors=est.inputs,
                             computation_delay=settings.computation_delay, estimation=est)

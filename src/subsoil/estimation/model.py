@@ -11,22 +11,34 @@ zero there)::
                            relative to the set depth (the tine's depth is G_0 - y_tool), on to the
                            front axle
           pending (d)      commands computed but not yet acting (computation delay d samples)
+          ground slope (K) the shaping stages of the ground entering at the front (below)
           wheel error (m)  the wheel's correlated error, when identified for the field (below)
           sensor offsets   IMU pitch bias, heave offset and its drift rate; GNSS altitude offset ]
 
 The machine part is the combined hitch + tractor model (:func:`~subsoil.plant.tractor.combined_state_space`)
 by an exact zero-order hold at the control period ``dt`` (the twin's own discretisation, at its control
 rate). The ground is a delay line in distance: every sample it shifts one cell towards the tine and a
-new cell enters at the front, where the ISO 8608 profile (``Gd(n) = Gd(n0) (n / n0)^-w``) is modelled as
-a random walk with a slow leak::
+new cell enters at the front. There the field's ISO 8608 profile, ``Gd(n) = Gd(n0) (n / n0)^-w`` with
+``w`` 2.4-2.75 on arable fields, is realised by a shaping filter (:func:`ground_shaping`): the ground's
+slope is a sum of first-order Gauss-Markov stages, the ground its sum along the pass with a slow leak::
 
-    G_N[k+1] = a G_N[k] + e,   var e = q dx,   q = 2 pi^2 Gd(n_ref) n_ref^2,   a = exp(-dx / l_leak)
+    G_N[k+1] = a G_N[k] + sum_j s_j[k+1],   s_j[k+1] = b_j s_j[k] + e_j,   a = exp(-dx / l_leak)
 
-``q`` makes the walk's PSD ``q / (2 pi^2 n^2)`` equal the field's at ``n_ref = f_match / v`` (the
-hitch's band at the pass speed). The leak keeps the model stable, as the LQR's Riccati equation needs;
-its length ``l_leak`` is kept far beyond the field's longest wave, because a model whose ground and
-tyres revert to a mean makes the LQR act on a common rise of ground, tyres and body that the wheel
-alone cannot see (and that does not change the depth).
+A stage ``b_j = exp(-2 pi n_j dx)`` adds a Lorentzian of corner ``n_j`` to the slope's spectrum; with
+the corners log-spaced over the field's band (one per decade), their sum approximates the slope's power
+law ``n^(2 - w)`` to a fraction of a dB, as a sum of log-spaced Lorentzians approximates any ``1/f^alpha``
+of ``0 < alpha < 2`` (Keshner, M. S. (1982). 1/f noise. Proc. IEEE 70(3), 212-218; Kasdin, N. J. (1995).
+Discrete simulation of colored noise and stochastic processes and 1/f^alpha power law noise generation.
+Proc. IEEE 83(5), 802-827). The stages' variances are the non-negative least squares fit of the
+sampled model's exact PSD to the field's (relative error, over the band up to the sampling's Nyquist
+frequency). Below the lowest corner the ground is a random walk again, so it never reverts to a
+mean: the leak only keeps the model stable, as the LQR's Riccati equation needs, its length
+``l_leak`` far beyond the field's longest wave, because a model whose ground and tyres revert to a
+mean makes the LQR act on a common rise of ground, tyres and body that the wheel alone cannot see (and
+that does not change the depth). ``ground_model = "random_walk"`` is the earlier model, one white
+stage (``w = 2``) matched to the field's PSD at ``n_ref = f_match / v`` (the hitch's band at the pass
+speed), ``var e = q dx``, ``q = 2 pi^2 Gd(n_ref) n_ref^2``: it has far more short waves than the
+fields and, at their steeper exponents, too little long-wave power.
 
 The tyres roll on the same ground further ahead: ``w_i = G_(c_i) + d_i`` with ``c_i`` the cell of
 axle ``i`` and ``d_i`` the difference of its track from the tine's line (the tracks run beside it,
@@ -73,16 +85,19 @@ from dataclasses import dataclass, field as dc_field
 import control
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
+from scipy.optimize import nnls
 
 from ..errors import ModelError
 from ..machine import Machine
-from ..plant.field import FieldParams
+from ..plant.field import FieldParams, SurfaceParams
 from ..plant.terrain import iso8608_psd
 from ..plant.tractor import COMBINED_INPUTS, combined_state_space
 from .settings import DEPTH_SENSORS, SENSOR_NAMES, EstimationParams, WheelErrorParams
 
-__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "Row", "TineModel", "tine_model", "gauss_markov"]
+__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "Row", "TineModel", "GroundShaping", "tine_model", "ground_shaping",
+           "gauss_markov"]
 _DYN = COMBINED_INPUTS[:6]  # w1, dw1, w2, dw2, f_s, v
+_FIT_POINTS = 200  # log-spaced frequencies of the ground spectrum's fit: many per stage, a numerical choice
 
 
 @dataclass(frozen=True)
@@ -165,11 +180,68 @@ def _covariance(values) -> np.ndarray:
     return np.diag(c) if c.ndim == 1 else c
 
 
-def ground_process(field: FieldParams, speed_m_s: float, dx_m: float, params: EstimationParams) -> tuple[float, float]:
-    """(leak ``a``, variance of the step ``q dx``) of the ground model per cell (module docstring)."""
-    n_ref = params.ground_match_frequency / speed_m_s
-    q = 2.0 * math.pi**2 * float(iso8608_psd(n_ref, field.surface)) * n_ref**2
-    return math.exp(-dx_m / params.ground_leak_length), q * dx_m
+@dataclass(frozen=True)
+class GroundShaping:
+    """The ground model per cell ``dx`` (module docstring): the front cell ``G_N[k+1] = leak G_N[k] +
+    sum_j s_j[k+1]``, each slope stage ``s_j[k+1] = pole_j s_j[k] + e_j``, ``var e_j = step_var_j``
+    (the random walk: one stage of pole 0). ``misfit_db``: rms of ``10 log10`` model / field PSD over the
+    fitted band (0 for the random walk, matched at one frequency)."""
+
+    leak: float
+    poles: np.ndarray
+    step_var: np.ndarray
+    band: tuple[float, float]
+    misfit_db: float
+
+    def psd(self, n, dx_m: float) -> np.ndarray:
+        """The model's one-sided displacement PSD (m^3) at spatial frequencies ``n`` (1/m), exact for
+        the sampled process: ``2 dx sum_j var_j / |(1 - leak z)(1 - pole_j z)|^2``, ``z = exp(-2 pi i n dx)``."""
+        return _stage_psd(np.asarray(n, float), dx_m, self.leak, self.poles) @ self.step_var
+
+    def increment_variance(self, cells: np.ndarray) -> np.ndarray:
+        """Variance of ``G_(i + m) - G_i`` over ``m`` cells (m^2), the leak apart: ``sum_j v_j (m + 2
+        sum_(l < m) (m - l) pole_j^l)`` with ``v_j`` the stage's stationary variance."""
+        m = np.asarray(cells, float)[:, None]
+        b = self.poles[None, :]
+        v = self.step_var / (1.0 - self.poles**2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pair = np.where(b > 0, b * (m * (1.0 - b) - (1.0 - b**m)) / (1.0 - b) ** 2, 0.0)
+        return (m + 2.0 * pair) @ v
+
+
+def _stage_psd(n: np.ndarray, dx_m: float, leak: float, poles: np.ndarray) -> np.ndarray:
+    z = np.exp(-2j * math.pi * n * dx_m)[:, None]
+    return 2.0 * dx_m / (np.abs(1.0 - leak * z) ** 2 * np.abs(1.0 - poles[None, :] * z) ** 2)
+
+
+def ground_shaping(surface: SurfaceParams, speed_m_s: float, dx_m: float, params: EstimationParams) -> GroundShaping:
+    """The ground model for a field's ``surface`` sampled every ``dx_m`` (module docstring).
+
+    ``spectrum``: ``ground_stages`` first-order stages of the slope, their corners ``1 / (2 pi l_j)``
+    log-spaced over the field's band ``[n_min, min(n_max, 1 / (2 dx))]``, their variances the
+    non-negative least squares fit of the model's exact sampled PSD to the field's ISO 8608 ``Gd(n)``
+    in relative error, on a log-spaced grid of that band. ``random_walk``: one white stage, matched at
+    ``ground_match_frequency / speed``."""
+    leak = math.exp(-dx_m / params.ground_leak_length)
+    if params.ground_model == "random_walk":
+        n_ref = params.ground_match_frequency / speed_m_s
+        q = 2.0 * math.pi**2 * float(iso8608_psd(n_ref, surface)) * n_ref**2
+        return GroundShaping(leak, np.zeros(1), np.array([q * dx_m]), (n_ref, n_ref), 0.0)
+    lo, hi = surface.n_min, min(surface.n_max, 0.5 / dx_m)
+    if not lo < hi:
+        raise ModelError(f"the field's band {surface.n_min:g}-{surface.n_max:g} 1/m lies above the model's "
+                         f"Nyquist frequency {0.5 / dx_m:g} 1/m")
+    corners = np.geomspace(lo, hi, int(params.ground_stages))
+    poles = np.exp(-2.0 * math.pi * corners * dx_m)
+    n = np.geomspace(lo, hi, _FIT_POINTS)
+    target = iso8608_psd(n, surface)
+    basis = _stage_psd(n, dx_m, leak, poles) / target[:, None]
+    var, _ = nnls(basis, np.ones(n.size))
+    if not np.any(var > 0):
+        raise ModelError("no ground model fits the field's spectrum")
+    misfit = float(np.sqrt(np.mean((10.0 * np.log10(np.maximum(basis @ var, 1e-30))) ** 2)))
+    keep = var > 0  # a stage the fit leaves at zero carries nothing: no state for it
+    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit)
 
 
 def gauss_markov(error: WheelErrorParams, dx_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -215,9 +287,13 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     labels += [f"u_pending{i}" for i in range(d)]
     i_f, i_g0 = 8, 9
     i_u = i_g0 + n_ground + 1
+    shape = ground_shaping(field.surface, speed_m_s, dx, params)
+    slopes = [j for j, b in enumerate(shape.poles) if b > 0]  # a white stage (the random walk) needs no state
+    i_s = i_u + d
+    labels += [f"ground_slope{j}" for j in range(len(slopes))]
     wheel_error = params.wheel_error if "wheel" in sensors else None
     n_we = 0 if wheel_error is None else int(wheel_error.order)
-    i_we = i_u + d
+    i_we = i_s + len(slopes)
     labels += [f"wheel_error{j}" for j in range(n_we)]
     offsets = []
     if "imu" in sensors:
@@ -231,23 +307,30 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     ss = combined_state_space(machine.hitch_model(), machine.tractor_model())
     dyn = control.c2d(ss[:, [COMBINED_INPUTS.index(k) for k in _DYN]], dt, method="zoh")
     phi, gam = np.asarray(dyn.A), np.asarray(dyn.B)
-    a, var_step = ground_process(field, speed_m_s, dx, params)
+    a = shape.leak
 
     A = np.zeros((n, n))
     B = np.zeros(n)
-    noises = ["ground", "d1", "d2", "soil_force"] + (["wheel_error"] if n_we else [])
-    Gw = np.zeros((n, len(noises)))
+    n_gs = shape.poles.size  # noises: the ground's stages, the two tracks, the soil force, the wheel's error
+    i_nd, i_nf = n_gs, n_gs + 2
+    Gw = np.zeros((n, n_gs + 3 + (1 if n_we else 0)))
     A[:6, :6] = phi
     for i in range(n_ground):  # the delay line moves one cell towards the tine per sample
         A[i_g0 + i, i_g0 + i + 1] = 1.0
-    A[i_g0 + n_ground, i_g0 + n_ground] = a
-    Gw[i_g0 + n_ground, 0] = 1.0
+    i_front = i_g0 + n_ground
+    A[i_front, i_front] = a
+    for j in range(n_gs):  # G_N[k+1] = a G_N[k] + sum_j s_j[k+1],  s_j[k+1] = b_j s_j[k] + e_j
+        Gw[i_front, j] = 1.0
+    for k, j in enumerate(slopes):
+        A[i_s + k, i_s + k] = shape.poles[j]
+        A[i_front, i_s + k] = shape.poles[j]
+        Gw[i_s + k, j] = 1.0
     a_d = math.exp(-dx / params.track_length)
     for j in range(2):
         A[6 + j, 6 + j] = a_d
-        Gw[6 + j, 1 + j] = 1.0
-    W = np.diag([var_step, params.track_sd**2 * (1 - a_d**2), params.track_sd**2 * (1 - a_d**2),
-                 params.soil_force_walk**2 * dx] + ([1.0] if n_we else []))
+        Gw[6 + j, i_nd + j] = 1.0
+    W = np.diag(list(shape.step_var) + [params.track_sd**2 * (1 - a_d**2), params.track_sd**2 * (1 - a_d**2),
+                                        params.soil_force_walk**2 * dx] + ([1.0] if n_we else []))
     for j, (w, dw) in enumerate(((0, 1), (2, 3))):
         # w_j = G_c + d_j, held over the sample at its start; w' the sample's mean rate (w[k+1] - w[k]) / dt
         rows = [i_g0 + axle[j], 6 + j]
@@ -257,7 +340,7 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
             Gw[:6] += np.outer(gam[:, dw], Gw[r]) / dt
     A[:6, i_f] = gam[:, 4]
     A[i_f, i_f] = a
-    Gw[i_f, 3] = 1.0
+    Gw[i_f, i_nf] = 1.0
     if d:
         A[:6, i_u] = gam[:, 5]
         for i in range(d - 1):
@@ -268,7 +351,7 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     if n_we:
         F_we, g_we, S_we = gauss_markov(wheel_error, dx)
         A[i_we:i_we + n_we, i_we:i_we + n_we] = F_we
-        Gw[i_we:i_we + n_we, len(noises) - 1] = g_we
+        Gw[i_we:i_we + n_we, -1] = g_we
     if "imu" in sensors:
         A[idx["pitch_bias"], idx["pitch_bias"]] = 1.0
         A[idx["heave_offset"], idx["heave_offset"]] = 1.0
@@ -322,7 +405,9 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     p0[0] = params.initial_hitch_sd**2
     p0[6:8] = params.track_sd**2
     p0[i_f] = params.initial_force_sd**2
-    p0[i_g0 + 1:i_g0 + n_ground + 1] = params.initial_depth_sd**2 + var_step * np.arange(1, n_ground + 1)
+    p0[i_g0 + 1:i_g0 + n_ground + 1] = params.initial_depth_sd**2 + shape.increment_variance(np.arange(1, n_ground + 1))
+    for k, j in enumerate(slopes):
+        p0[i_s + k] = shape.step_var[j] / (1.0 - shape.poles[j] ** 2)
     if "imu" in sensors:
         imu = machine.frame_imu
         # the bias takes the start's static pitch too: it is set from the first reading (TineEstimator)

@@ -18,13 +18,16 @@ from pathlib import Path
 from ..config import build, param, read_preset
 from ..errors import ConfigError
 
-__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "WheelErrorParams", "EstimationParams", "LqgParams",
+__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "GROUND_MODELS", "WheelErrorParams", "EstimationParams", "LqgParams",
            "load_estimation", "load_lqg_params"]
 
 #: Inputs the estimator can take, besides the valve command it always has.
 SENSOR_NAMES = ("wheel", "ultrasonic", "hitch", "imu", "gnss")
 #: The inputs that read the ground: at least one is needed for the tine's depth to be observable.
 DEPTH_SENSORS = ("wheel", "ultrasonic")
+#: Ground models of the estimator (:func:`subsoil.estimation.model.ground_shaping`): the field's
+#: ISO 8608 spectrum over its band, or the random walk matched to it at ``ground_match_frequency``.
+GROUND_MODELS = ("spectrum", "random_walk")
 
 
 @dataclass(frozen=True)
@@ -43,7 +46,10 @@ class WheelErrorParams:
 class EstimationParams:
     """Section ``[estimation]``: what the Kalman filter assumes of the field and the sensors."""
 
-    ground_match_frequency: float = param("Hz", gt=0, doc="the ground model matches the ISO 8608 PSD here")
+    ground_model: str = param("", choices=GROUND_MODELS, doc="the ground ahead: the field's ISO 8608 spectrum "
+                                                             "by shaping stages, or a random walk matched at one frequency")
+    ground_stages: int = param("1", ge=1, le=8, doc="first-order stages of the ground's slope (spectrum model)")
+    ground_match_frequency: float = param("Hz", gt=0, doc="the random-walk model matches the ISO 8608 PSD here")
     ground_leak_length: float = param("m", gt=0, doc="length over which the ground model reverts to its mean")
     track_sd: float = param("m", gt=0, doc="difference of a tyre's track from the tine's line")
     track_length: float = param("m", gt=0, doc="its correlation length along the pass")

@@ -15,6 +15,8 @@ Heights are in metres, up; ``x`` is distance along the pass (m).
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +39,10 @@ LAYERS = ("soil", "tyre", "clods", "stubble", "sinkage")
 
 #: Fields synthesised at once (bounds the spectra's temporaries to a few MiB).
 _SYNTH_BLOCK = 32
+#: Threads of the inverse FFTs (each field's transform is its own, so the numbers do not depend on it).
+_WORKERS = min(2, os.cpu_count() or 1)
+#: Fields a thread draws at least when a batch is drawn on several (fewer do not repay starting one).
+_FIELDS_PER_THREAD = 64
 
 #: Gamma shape of residue patch thickness (coefficient of variation 1/sqrt(4) = 0.5); a modelling choice.
 _RESIDUE_THICKNESS_SHAPE = 4.0
@@ -137,33 +143,46 @@ def synthesise_profiles(
     n_syn = _profile_length(n_points, dx, surface.n_min)
     n_k = fft.rfftfreq(n_syn, d=dx)
     amp = np.sqrt(2.0 * _band_power(n_k, 1.0 / (n_syn * dx), surface))
-    scale = 0.5 * n_syn * amp
+    # Only the lines whose cell meets the band carry power (those of n_min <= n <= n_max, a fifth of
+    # them for a band to 10 1/m on a 1 cm grid): the others' phases are drawn (the streams stay those
+    # of every line) but their coefficients are zero, so the cosines and sines are taken in the band only.
+    lit = np.flatnonzero(amp)
+    band = slice(int(lit[0]), int(lit[-1]) + 1) if lit.size else slice(0, 0)
+    scale = 0.5 * n_syn * amp[band]
     src = rng if isinstance(rng, (_OneStream, _FieldStreams)) else _OneStream(rng, batch)
-    c = surface.tyre_coherence * np.exp(-n_k / surface.tyre_coherence_cutoff)
+    c = surface.tyre_coherence * np.exp(-n_k[band] / surface.tyre_coherence_cutoff)
     own = np.sqrt(1.0 - c**2)
     tine = np.empty((batch, n_points))
     tyre = np.empty((batch, n_points))
     if isinstance(src, _OneStream):  # one stream: all tine phases, then all own ones
-        phase_tine = src.rows("uniform", 0.0, 2.0 * np.pi, shape=(n_k.size,))
-        phase_own = src.rows("uniform", 0.0, 2.0 * np.pi, shape=(n_k.size,))
+        phase_tine = src.rows("uniform", 0.0, 2.0 * np.pi, shape=(n_k.size,))[:, band]
+        phase_own = src.rows("uniform", 0.0, 2.0 * np.pi, shape=(n_k.size,))[:, band]
     # a block of fields at a time keeps the spectra's temporaries small (the rows are independent)
+    raw = np.empty((min(batch, _SYNTH_BLOCK), 2, n_k.size))
+    # the spectra up to the band's top line (irfft pads the lines above with zeros)
+    spectra = np.zeros((2, min(batch, _SYNTH_BLOCK), band.stop), complex)
     for r0 in range(0, batch, _SYNTH_BLOCK):
         rows = slice(r0, min(batch, r0 + _SYNTH_BLOCK))
+        m = rows.stop - rows.start
         if isinstance(src, _FieldStreams):  # per field: its tine phases, then its own
-            phases = np.stack([g.uniform(0.0, 2.0 * np.pi, size=(2, n_k.size)) for g in src.gens[rows]])
+            # uniform(0, 2 pi) is 0 + 2 pi * random() (numpy's formula), so drawing random() in place and
+            # scaling gives its numbers without a temporary per field
+            for i, g in enumerate(src.gens[rows]):
+                g.random(out=raw[i].reshape(-1))
+            phases = np.multiply(raw[:m, :, band], 2.0 * np.pi)
             p_tine, p_own = phases[:, 0], phases[:, 1]
         else:
             p_tine, p_own = phase_tine[rows], phase_own[rows]
         # scale e^{i phi} and the tyre mix by real and imaginary parts: the same numbers as the
         # complex products of real factors, without their complex arithmetic
-        x_tine = np.empty(p_tine.shape, complex)
-        x_tyre = np.empty(p_tine.shape, complex)
+        x_tine, x_tyre = spectra[0][:m], spectra[1][:m]
         for part, fn in (("real", np.cos), ("imag", np.sin)):
             tine_part = scale * fn(p_tine)
-            setattr(x_tine, part, tine_part)
-            setattr(x_tyre, part, c * tine_part + own * (scale * fn(p_own)))
-        tine[rows] = fft.irfft(x_tine, n=n_syn, axis=1)[:, :n_points]
-        tyre[rows] = fft.irfft(x_tyre, n=n_syn, axis=1)[:, :n_points]
+            setattr(x_tine[:, band], part, tine_part)
+            setattr(x_tyre[:, band], part, c * tine_part + own * (scale * fn(p_own)))
+        # (the buffers' lines outside the band stay zero from block to block)
+        tine[rows] = fft.irfft(x_tine, n=n_syn, axis=1, workers=_WORKERS)[:, :n_points]
+        tyre[rows] = fft.irfft(x_tyre, n=n_syn, axis=1, workers=_WORKERS)[:, :n_points]
     return tine, tyre
 
 
@@ -293,7 +312,9 @@ def _paint_patches(layer: np.ndarray, i0: np.ndarray, i1: np.ndarray, thick: np.
     offsets = (n * np.arange(batch))[:, None]
     starts, ends = (i0 + offsets).ravel(), (i1 + offsets).ravel()
     flat = np.arange(batch * n)
-    k = np.searchsorted(starts, flat, side="right") - 1
+    # the last start at or before each sample: how many starts lie at or before it, less one (what
+    # searchsorted(starts, flat, "right") - 1 gives, the starts being in order), by counting
+    k = np.cumsum(np.bincount(starts, minlength=batch * n + 1)[:batch * n]) - 1
     inside = (k >= 0) & (flat < ends[np.maximum(k, 0)])
     cover = np.where(inside, thick.ravel()[np.maximum(k, 0)], 0.0)
     np.maximum(layer, cover.reshape(batch, n), out=layer)
@@ -550,7 +571,25 @@ def realise_fields(
     gens = list(generators)
     if not gens or not all(isinstance(g, np.random.Generator) for g in gens):
         raise ModelError("realise_fields needs a non-empty list of numpy.random.Generator, one per field")
-    return _realise(field, length_m, _FieldStreams(gens), dx, lead_m)
+    threads = min(_WORKERS, len(gens) // _FIELDS_PER_THREAD)
+    if threads < 2:
+        return _realise(field, length_m, _FieldStreams(gens), dx, lead_m)
+    # Each field is drawn from its own generator and prepared row by row, so a part of the batch drawn
+    # on its own is those rows of the whole: the parts are drawn on threads (numpy, scipy.fft and the
+    # generators release the interpreter while they work) and stacked.
+    cut = np.linspace(0, len(gens), threads + 1).round().astype(int)
+    layers = {}
+
+    def part(a: int, b: int) -> np.ndarray:
+        surface = _realise(field, length_m, _FieldStreams(gens[a:b]), dx, lead_m)
+        for name in LAYERS:  # each thread copies its rows in (the first to finish sizes the layers)
+            arr = getattr(surface, name)
+            layers.setdefault(name, np.empty((len(gens), arr.shape[1])))[a:b] = arr
+        return surface.x
+
+    with ThreadPoolExecutor(threads) as pool:
+        grids = list(pool.map(part, cut[:-1], cut[1:]))
+    return FieldSurface(x=grids[0], **layers)
 
 
 def _realise(field: FieldParams, length_m: float, src, dx: float, lead_m: float) -> FieldSurface:

@@ -160,6 +160,8 @@ REFERENCE_S_PER_STEP = 4.6e-6
 KERNEL_S_PER_STEP = 1.5e-7
 KERNEL_LOAD_S = 0.5
 KERNEL_COMPILE_S = 6.0
+#: Fields a thread is given at least: below it the threads' start and join cost more than they save.
+FIELDS_PER_THREAD = 32
 
 
 def cached() -> bool:
@@ -197,6 +199,16 @@ def stays_on_surface(twin, steps: int) -> bool:
             if not (pos >= -1e-9 and pos <= s.x.size - 1 + 1e-9):
                 return False
     return True
+
+
+def set_threads(batch: int) -> int:
+    """Run the next pass of ``batch`` fields on as many threads as pay (at least
+    :data:`FIELDS_PER_THREAD` fields each, at most numba's thread count); returns that number."""
+    import numba  # noqa: PLC0415 (loaded with the kernel)
+
+    threads = max(1, min(numba.config.NUMBA_NUM_THREADS, batch // FIELDS_PER_THREAD))
+    numba.set_num_threads(threads)
+    return threads
 
 
 def _take(rng, count: int) -> np.ndarray:
@@ -288,6 +300,16 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
     kc = 0
     # one chunk's draws must fit a block of the noise streams when the noise is on
     draws_per_step = int(wpar.lvdt_noise > 0) + int(upar.noise > 0)
+    # what a stretch changes, to run it again from its start (below)
+    mutable = (state, force, wheel, lvdt, scratch, ring, us_held, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias,
+               last_cmd, fault, pending)
+    indices = twin.layout.kernel_indices()
+    rows = (_row(lower), _row(upper), float(hp.v_nominal), float(hp.v_min), float(hp.v_max), float(hp.dead_band),
+            _row(twin._y_row), _row(twin._frame_rows["wheel"]), _row(twin._frame_rows["ultrasonic"]),
+            _row(twin._pitch_row), _row(twin._body_row), _row(twin._y0), force)
+    grid = (float(s.x[0]), float(s.dx), float(s._inv_dx), int(s.x.size - 1), x_hold, float(twin.speed), dtp, ahead)
+    lvdt_coef, cal_coef = _row(wheel_s._lvdt), _row(twin.calibration.coefficients)
+    set_threads(batch)
     while kc < n:
         if progress is not None and kc % 300 == 0:
             progress(kc / n)
@@ -298,21 +320,31 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
         noise = _take(twin.rng, count) if draws_per_step else np.zeros((batch, 1))
         if flags.size == 0:
             flags = np.zeros(1, np.int64)
-        k, slot, used = kernel(
-            kc, kc1, n, spc, decim, k,
-            state, twin._phi_t, twin._gam_t, *twin.layout.kernel_indices(),
-            _row(lower), _row(upper), float(hp.v_nominal), float(hp.v_min), float(hp.v_max), float(hp.dead_band),
-            _row(twin._y_row), _row(twin._frame_rows["wheel"]), _row(twin._frame_rows["ultrasonic"]),
-            _row(twin._pitch_row), _row(twin._body_row), _row(twin._y0), force,
-            *layers,
-            float(s.x[0]), float(s.dx), float(s._inv_dx), int(s.x.size - 1), x_hold, float(twin.speed), dtp, ahead,
-            *soil_par,
-            wheel, wp, _row(wheel_s._lvdt), _row(twin.calibration.coefficients), lvdt, scratch,
-            ring, slot, us_held, usp, flags,
-            noise, sensor == "wheel",
-            kp.kind, kp.index, kp.hold_v, kp.pid, pid_i, pid_d, pid_xp, kp.sos, kp.n_sections, kp.tf_delay, kp.tf,
-            tf_st, tf_line, tf_bias, last_cmd, fault, float(setpoint), pending, float(dtc),
-            rec, t_rec, x_rec)
+        # The fields run independently, but the reference re-tests every wheel's contact at a step where
+        # any wheel of the batch hangs from its arm's stop, which changes a field's contact only when its
+        # wheel is within 1e-12 m above the ground. The stretch is run taking the batch's hanging steps
+        # as ``hang_all``; if a field met such a step whose hanging differs from what it took, it is run
+        # again from its start with the steps found. Each run settles at least the first such step, so
+        # this ends, with the numbers of a batch stepped together.
+        hang_all = np.zeros(flags.size, np.uint8)
+        start = [a.copy() for a in mutable]
+        while True:
+            hang = np.zeros((batch, flags.size), np.uint8)
+            near = np.zeros((batch, flags.size), np.uint8)
+            k_after, slot_after, used = kernel(
+                kc, kc1, n, spc, decim, k, state, twin._phi_t, twin._gam_t, *indices, *rows, *layers, *grid,
+                *soil_par, wheel, wp, lvdt_coef, cal_coef, lvdt, scratch, ring, slot, us_held, usp, flags,
+                noise, sensor == "wheel",
+                kp.kind, kp.index, kp.hold_v, kp.pid, pid_i, pid_d, pid_xp, kp.sos, kp.n_sections, kp.tf_delay, kp.tf,
+                tf_st, tf_line, tf_bias, last_cmd, fault, float(setpoint), pending, float(dtc),
+                rec, t_rec, x_rec, hang_all, hang, near)
+            found = hang.any(axis=0).astype(np.uint8)
+            if not np.any(near.any(axis=0) & (found != hang_all)):
+                break
+            hang_all = found
+            for a, a0 in zip(mutable, start):
+                a[...] = a0
+        k, slot = k_after, slot_after
         if draws_per_step and used != count:
             raise RuntimeError(f"kernel drew {used} normals per field, expected {count}")
         clock = clock_after

@@ -19,6 +19,8 @@ costs one slice.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -102,18 +104,44 @@ def field_generators(seed: int | None, runs: int) -> list[np.random.Generator]:
     return [generator("field", root, i) for i in range(runs)]
 
 
+#: Fields a thread draws at least when a batch's draws are shared between threads.
+_FIELDS_PER_THREAD = 64
+_THREADS = min(2, os.cpu_count() or 1)
+
+
+def _fill_rows(fill, gens: list[np.random.Generator], out: np.ndarray) -> None:
+    """``fill(gens[i], out[i])`` for every field; a large batch on two threads, half the fields each
+    (every generator is drawn by one thread only, so the numbers are those of one thread)."""
+    threads = min(_THREADS, len(gens) // _FIELDS_PER_THREAD)
+
+    def rows(a: int, b: int) -> None:
+        for i in range(a, b):
+            fill(gens[i], out[i])
+
+    if threads < 2:
+        rows(0, len(gens))
+        return
+    cut = np.linspace(0, len(gens), threads + 1).round().astype(int)
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(rows, cut[:-1], cut[1:]))
+
+
 class _Stream:
     """Per-field buffered draws of one distribution."""
 
-    def __init__(self, gens: list[np.random.Generator], draw, block: int):
-        self._gens, self._draw, self._block = gens, draw, block
+    def __init__(self, gens: list[np.random.Generator], fill, block: int):
+        self._gens, self._fill, self._block = gens, fill, block
         self._buf = np.empty((len(gens), 0))
         self._pos = 0
 
     def take(self, count: int) -> np.ndarray:
         if self._pos + count > self._buf.shape[1]:
-            fresh = np.stack([self._draw(g, max(self._block, count)) for g in self._gens])
-            self._buf = np.concatenate([self._buf[:, self._pos:], fresh], axis=1)
+            # what is left, then each field's fresh draws written in place (no per-field temporaries)
+            left = self._buf.shape[1] - self._pos
+            buf = np.empty((len(self._gens), left + max(self._block, count)))
+            buf[:, :left] = self._buf[:, self._pos:]
+            _fill_rows(self._fill, self._gens, buf[:, left:])
+            self._buf = buf
             self._pos = 0
         out = self._buf[:, self._pos:self._pos + count]
         self._pos += count
@@ -126,8 +154,8 @@ class BatchRNG:
     def __init__(self, generators: list[np.random.Generator], block: int = 4096):
         self.generators = generators
         self.batch = len(generators)
-        self._normal = _Stream(generators, lambda g, n: g.standard_normal(n), block)
-        self._uniform = _Stream(generators, lambda g, n: g.random(n), block)
+        self._normal = _Stream(generators, lambda g, out: g.standard_normal(out=out), block)
+        self._uniform = _Stream(generators, lambda g, out: g.random(out=out), block)
 
     def _shape(self, size) -> tuple[int, ...]:
         if size is None:

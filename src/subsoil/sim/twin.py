@@ -33,6 +33,7 @@ reassociation (``tests/sim/test_hot_path.py``).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -65,6 +66,7 @@ _EX_TYRES = [FIELD_ROWS.index(n) for n in _TYRE_INPUTS]
 #: The combined model's states the twin reads by name (python-control's labels: subsystem_state).
 _HITCH_X, _HITCH_XDOT, _BODY_Z, _BODY_PITCH = "hitch_x", "hitch_xdot", "tractor_z", "tractor_theta"
 _CHUNK = 256                            # plant steps sampled from the field at once
+_PREPARE_ON_A_THREAD = 128              # fields from which the wheel's envelope is computed on a thread
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,12 @@ class Twin:
         elif surface.batch != self.batch:
             raise ValueError(f"surface holds {surface.batch} fields, batch is {self.batch}")
         self.surface = surface
+        self.wheel = WheelSensor(machine.wheel_sensor, field)
+        self.ultrasonic = UltrasonicSensor(machine.ultrasonic, field)
+        # The wheel's envelope is the longest of the preparations below and needs only the surface: for
+        # a large batch it is computed on a second thread meanwhile (numpy releases the interpreter).
+        pool = ThreadPoolExecutor(1) if self.batch >= _PREPARE_ON_A_THREAD else None
+        wheel_ground = pool.submit(self.wheel.prepare, self.surface) if pool else None
         # Soil varies over metres: draw it on a coarse grid and interpolate linearly to the surface grid.
         # A field without soil (a road) has no draught and no soil force.
         if field.soil is None:
@@ -183,16 +191,18 @@ class Twin:
         self.rng = BatchRNG(gens, self.settings.noise_buffer)
         # Sensors and what they roll on / look at; the LVDT is calibrated once per machine, as in the
         # paper, from a stream of its own (not a field's), so the calibration does not depend on the batch.
-        self.wheel = WheelSensor(machine.wheel_sensor, field)
-        self.ultrasonic = UltrasonicSensor(machine.ultrasonic, field)
         self.calibration = self.wheel.calibrate(generator("wheel calibration", seed))
-        self._wheel_ground = self.wheel.prepare(self.surface)
         self._us_ground = self.ultrasonic.prepare(self.surface)
         dx = self.surface.dx
         self._tyres = {}
         for name, contact in (("front", machine.tyres.contact_length_front), ("rear", machine.tyres.contact_length_rear)):
             height = self.surface.tyre_enveloped(contact)
             self._tyres[name] = (height, np.gradient(height, dx, axis=1))
+        if pool:
+            self._wheel_ground = wheel_ground.result()
+            pool.shutdown()
+        else:
+            self._wheel_ground = self.wheel.prepare(self.surface)
         # Positions along the line relative to the tine (m ahead).
         self._ahead = {
             "front": tp.tine_behind_rear_axle + tp.wheelbase,

@@ -8,7 +8,7 @@ scalars, bools), so there is one compiled signature, cached on disk next to this
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ...plant.draught import CM_PER_M, N_PER_KN
 
@@ -25,7 +25,7 @@ def clip(x, lo, hi):
     return x
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, parallel=True)
 def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                  # machine; Gamma^T's rows of the inputs and the hitch's state columns (Twin.layout)
                  state, phi, gam, i_w1, i_dw1, i_w2, i_dw2, i_fs, i_v, s_x, s_xdot,
@@ -45,36 +45,82 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                  kind, cidx, hold_v, pid, pid_i, pid_d, pid_xp, sos, n_sec, tf_delay, tf, tf_st, tf_line,
                  tf_bias, last_cmd, fault, setpoint, pending, dtc,
                  # record
-                 rec, t_rec, x_rec):
+                 rec, t_rec, x_rec,
+                 # the batch's hanging wheels taken per plant step (in), each field's (out), and the
+                 # steps at which a field's contact would change if another's wheel hung (out)
+                 hang_all, hang, near):
     batch, ns = state.shape
-    nxt = np.empty(ns)
-    cur = np.empty(ns)
     phi_c = np.ascontiguousarray(phi.T)  # column s of Phi contiguous: x[k+1]_s = sum_q x_q Phi[q, s]
     inv_dtp = 1.0 / dtp
-    sec_new = np.empty((sos.shape[1], 2))
     wf_a0, wf_k, wf_c, restitution = wp[0], wp[1], wp[2], wp[3]
     s_min, s_max, lvdt_noise, adc_min, adc_max, lsb, sink, ftt = wp[4], wp[5], wp[6], wp[7], wp[8], wp[9], wp[10], wp[11]
     hap, r_min, r_max, us_noise = usp[0], usp[1], usp[2], usp[3]
     n_ring = ring.shape[1]
-    slot = slot0
     spd_dt = speed * dtp
-    k = k_start
-    draw = 0
     n_pend = pending.shape[0]
-    for kc in range(kc0, kc1):
-        # --- readings at plant step k (the field under the tine, the truth, the soil force) ---
-        xt = min(spd_dt * k, x_hold)
-        pos = (xt - x0) / dx
-        pos = clip(pos, 0.0, float(last))
-        it = min(int(pos), last - 1)
-        ft = pos - it
-        record = kc % decim == 0
-        j = kc // decim
-        if record:
-            t_rec[j] = k * dtp
-            x_rec[j] = speed * (k * dtp)
-        pslot = kc % n_pend
-        for b in range(batch):
+    # --- what is common to the fields: grid cells and weights, draws and ring slots, per sample and step ---
+    n_kc = kc1 - kc0
+    n_run = (min(kc1, n_ctrl - 1) - kc0) if kc0 < n_ctrl - 1 else 0
+    n_steps = max(n_run, 0) * spc
+    it_a = np.empty(n_kc, np.int64)
+    ft_a = np.empty(n_kc)
+    k = k_start
+    for c in range(n_kc):
+        kk = k_start + c * spc
+        xt = min(spd_dt * kk, x_hold)
+        pos = clip((xt - x0) / dx, 0.0, float(last))
+        it_a[c] = min(int(pos), last - 1)
+        ft_a[c] = pos - it_a[c]
+        if (kc0 + c) % decim == 0:
+            j = (kc0 + c) // decim
+            t_rec[j] = kk * dtp
+            x_rec[j] = speed * (kk * dtp)
+    cell = np.empty((max(n_steps, 1), 4), np.int64)   # i1, i2, iw, iu
+    frac = np.empty((max(n_steps, 1), 4))             # f1, f2, fw, fu
+    draws = np.empty((max(n_steps, 1), 2), np.int64)  # the LVDT's and the ultrasonic's draw
+    slots = np.empty((max(n_steps, 1), 2), np.int64)  # the ring's slot written, and the next
+    draw = 0
+    slot = slot0
+    for si in range(n_steps):
+        kk = k_start + si
+        xf_ = min(spd_dt * kk, x_hold)
+        pf = clip((xf_ + ahead[0] - x0) / dx, 0.0, float(last))
+        cell[si, 0] = min(int(pf), last - 1)
+        frac[si, 0] = pf - cell[si, 0]
+        pr = clip((xf_ + ahead[1] - x0) / dx, 0.0, float(last))
+        cell[si, 1] = min(int(pr), last - 1)
+        frac[si, 1] = pr - cell[si, 1]
+        # the sensors' positions after the step (tine at speed * (k dt))
+        xs = speed * ((kk + 1) * dtp)
+        pw = (xs + ahead[2] - x0) * inv_dx
+        cell[si, 2] = min(int(pw), last - 1)
+        frac[si, 2] = pw - cell[si, 2]
+        pu = (xs + ahead[3] - x0) * inv_dx
+        cell[si, 3] = min(int(pu), last - 1)
+        frac[si, 3] = pu - cell[si, 3]
+        draws[si, 0] = draw
+        if lvdt_noise > 0:
+            draw += 1
+        draws[si, 1] = draw
+        if refresh[si] != 0 and us_noise > 0:
+            draw += 1
+        slots[si, 0] = slot
+        slot = (slot + 1) % n_ring
+        slots[si, 1] = slot
+    k = k_start + n_steps
+    # --- each field over the stretch: independent of the others, so the fields run in parallel ---
+    for b in prange(batch):
+        nxt = np.empty(ns)
+        cur = np.empty(ns)
+        sec_new = np.empty((sos.shape[1], 2))
+        for c in range(n_kc):
+            kc = kc0 + c
+            # --- readings at the sample's plant step (the field under the tine, the truth, the soil force) ---
+            it = it_a[c]
+            ft = ft_a[c]
+            record = kc % decim == 0
+            j = kc // decim
+            pslot = kc % n_pend
             soil_k = soil[b, it] * (1.0 - ft) + soil[b, it + 1] * ft
             rho_k = rho[b, it] * (1.0 - ft) + rho[b, it + 1] * ft
             w_k = moist[b, it] * (1.0 - ft) + moist[b, it + 1] * ft
@@ -83,6 +129,7 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 yt += state[b, s] * y_row[s]
             tine = y0[b] + yt
             depth = soil_k - tine
+            draught = np.nan
             if has_soil:
                 rho_d = rho_k + depth_gradient * (depth - reference_depth)
                 d_cm = depth * CM_PER_M
@@ -110,13 +157,12 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                     draught = 0.0
                 force[b] = vff * draught
             else:
-                draught = np.nan
                 force[b] = 0.0
             # --- what the sensor says, and the controller ---
             if use_wheel:
                 hv = 0.0
-                for c in cal_coef:
-                    hv = hv * lvdt[b] + c
+                for cc in cal_coef:
+                    hv = hv * lvdt[b] + cc
                 measured = ftt - (hv - sink)
             else:
                 measured = ftt - ((us_held[b] - hap) - 0.0)
@@ -215,46 +261,22 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 rec[10, b, j] = pp
                 rec[11, b, j] = tine
                 rec[12, b, j] = y0[b] + bb
-        if kc == n_ctrl - 1:
-            break
-        # --- the machine and the sensors over one control period (spc plant steps) ---
-        for b in range(batch):
-            v = scratch[b, 4]
-            if not np.isfinite(v):
-                v = v0
-            scratch[b, 4] = clip(v, hv_min, hv_max)  # the set point the valve drives towards
-        for step in range(spc):
-            kk = k + step
-            xf_ = min(spd_dt * kk, x_hold)
-            pf = clip((xf_ + ahead[0] - x0) / dx, 0.0, float(last))
-            i1 = min(int(pf), last - 1)
-            f1 = pf - i1
-            pr = clip((xf_ + ahead[1] - x0) / dx, 0.0, float(last))
-            i2 = min(int(pr), last - 1)
-            f2 = pr - i2
-            # the sensors' positions after the step (tine at speed * (k dt))
-            xs = speed * ((kk + 1) * dtp)
-            pw = (xs + ahead[2] - x0) * inv_dx
-            iw = min(int(pw), last - 1)
-            fw = pw - iw
-            pu = (xs + ahead[3] - x0) * inv_dx
-            iu = min(int(pu), last - 1)
-            fu = pu - iu
-            fresh = refresh[kk - k_start] != 0
-            next_slot = (slot + 1) % n_ring
-            lvdt_draw = draw
-            if lvdt_noise > 0:
-                draw += 1
-            us_draw = draw
-            if fresh and us_noise > 0:
-                draw += 1
-            any_hang = False
-            for b in range(batch):
+            if kc == n_ctrl - 1:
+                break
+            # --- the machine and the sensors over one control period (spc plant steps) ---
+            vs = applied
+            if not np.isfinite(vs):
+                vs = v0
+            vs = clip(vs, hv_min, hv_max)  # the set point the valve drives towards
+            scratch[b, 4] = vs
+            for step in range(spc):
+                si = c * spc + step
+                i1, i2, iw, iu = cell[si, 0], cell[si, 1], cell[si, 2], cell[si, 3]
+                f1, f2, fw, fu = frac[si, 0], frac[si, 1], frac[si, 2], frac[si, 3]
                 w1 = h1[b, i1] * (1.0 - f1) + h1[b, i1 + 1] * f1
                 dw1 = speed * (g1[b, i1] * (1.0 - f1) + g1[b, i1 + 1] * f1)
                 w2 = h2[b, i2] * (1.0 - f2) + h2[b, i2 + 1] * f2
                 dw2 = speed * (g2[b, i2] * (1.0 - f2) + g2[b, i2 + 1] * f2)
-                vs = scratch[b, 4]
                 if dead_band > 0:
                     xa = state[b, s_x] + v0
                     err = vs - xa
@@ -300,43 +322,36 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                     else:
                         v_new = restitution * max(0.0 - v_new, 0.0) if restitution > 0 else 0.0
                     y_new = ground
-                hang = fy_w - y_new > s_max
-                if hang:
-                    any_hang = True
+                hung = fy_w - y_new > s_max
+                if hung:
+                    hang[b, si] = 1
                     y_new = fy_w - s_max
                     v_new = max(v_new, v_f)
-                scratch[b, 0] = y_new
-                scratch[b, 1] = v_new
-                scratch[b, 2] = 1.0 if on else 0.0
-                scratch[b, 3] = ground
+                # the reference re-tests contact over the batch when any wheel hangs at the step
+                retest = y_new <= ground + 1e-12
+                if hung or hang_all[si] != 0:
+                    on = retest
+                elif retest != on:
+                    near[b, si] = 1
+                wheel[b, 0] = y_new
+                wheel[b, 1] = v_new
                 wheel[b, 2] = fy_w
+                wheel[b, 3] = 1.0 if on else 0.0
                 # the ultrasonic: delay line, refreshed output
                 ta = b_target[b, iu]
                 target = ta + (b_target[b, iu + 1] - ta) * fu
-                ring[b, slot] = fy_u + hap - target
-                if fresh:
-                    delayed = ring[b, next_slot]
-                    reading = delayed + us_noise * noise[b, us_draw] if us_noise > 0 else delayed
+                ring[b, slots[si, 0]] = fy_u + hap - target
+                if refresh[si] != 0:
+                    delayed = ring[b, slots[si, 1]]
+                    reading = delayed + us_noise * noise[b, draws[si, 1]] if us_noise > 0 else delayed
                     us_held[b] = min(max(reading, r_min), r_max)
-            last_step = step == spc - 1
-            for b in range(batch):
-                y_new = scratch[b, 0]
-                if any_hang:  # the reference re-tests contact over the batch when a wheel hangs
-                    on = y_new <= scratch[b, 3] + 1e-12
-                else:
-                    on = scratch[b, 2] > 0.5
-                wheel[b, 0] = y_new
-                wheel[b, 1] = scratch[b, 1]
-                wheel[b, 3] = 1.0 if on else 0.0
-                if last_step:
-                    h = min(max(wheel[b, 2] - y_new, s_min), s_max)
+                if step == spc - 1:
+                    h = min(max(fy_w - y_new, s_min), s_max)
                     volts = 0.0
-                    for c in lvdt_coef:
-                        volts = volts * h + c
+                    for cc in lvdt_coef:
+                        volts = volts * h + cc
                     if lvdt_noise > 0:
-                        volts = volts + lvdt_noise * noise[b, lvdt_draw]
+                        volts = volts + lvdt_noise * noise[b, draws[si, 0]]
                     code = np.rint((min(max(volts, adc_min), adc_max) - adc_min) / lsb)
                     lvdt[b] = adc_min + code * lsb
-            slot = next_slot
-        k += spc
     return k, slot, draw

@@ -25,7 +25,9 @@ def register(sub) -> None:
                    help="output directory (default survey-out); a rerun replaces it whole, a folder "
                         "holding files of your own is refused")
     p.add_argument("--compare", action="store_true",
-                   help="run (a) no control, depth ignored, (b) no control, depth used, (c) control")
+                   help="run (a) no control, depth ignored, (b) no control, depth used, (c) control, "
+                        "(d) LQG with preview, mapped at its smoothed depth estimate; beside a map of the "
+                        "true density at the samples of (c)")
     p.add_argument("--resolution", type=float, default=None, metavar="M", help="map cell size (default 1 m)")
     p.add_argument("--model", default=None, metavar="FILE", help="draught model used for the maps")
     p.add_argument("--survey-preset", default="survey", metavar="NAME|FILE",
@@ -60,13 +62,14 @@ def _controller(arg, compare: bool, machine_preset: str):
     return from_json(obj, str(arg)), obj
 
 
-def _check_size(sv, fields: int, both: bool) -> None:
-    """Refuse a survey whose driven lines would not fit in memory (every field's lines are one batch)."""
+def _check_size(sv, fields: int, drives: int) -> None:
+    """Refuse a survey whose driven lines would not fit in memory (every field's lines are one batch
+    per drive)."""
     from ..sim.closed_loop import PassResult  # noqa: PLC0415
 
     channels = len(dataclasses.fields(PassResult)) - 3  # all but fs and the shared time and position axes
     steps = sv.field_length / sv.speed * sv.log_rate
-    batch = fields * sv.lines * (2 if both else 1)
+    batch = fields * sv.lines * drives
     check_job_size(f"{fields} fields x {sv.lines} lines of {sv.field_length:g} m", batch * steps * channels * 8,
                    "give fewer --fields or --lines")
 
@@ -119,7 +122,11 @@ def run(args) -> int:
     if args.resolution is not None:  # the maps cover the field: too coarse a cell is known before the drive
         check_cells(args.resolution, (0.0, 0.0, sv.field_length, sv.field_width), "field",
                     neighbours=mapping.kriging.neighbours, max_bytes=memory_limit_bytes())
-    _check_size(sv, args.fields, args.compare or args.controller not in (None, "none"))
+    from ..compaction.study import DRIVES  # noqa: PLC0415
+
+    # --compare drives every way; the LQG's drive keeps its estimator's record (every control sample's
+    # readings and command, about what the drive itself records) for the smoother: counted twice
+    _check_size(sv, args.fields, len(DRIVES) + 1 if args.compare else 1)
     check_products_folder(args.out)  # before the drive, not after it
     model = load_model_arg(args.model)
     controller, cj = _controller(args.controller, args.compare, sv.machine_preset)

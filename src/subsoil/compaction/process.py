@@ -16,7 +16,10 @@ and clods), then the sinkage correction is subtracted. Bulk density at that dept
 the draught model; it is corrected to the
 reference depth along the assumed linear profile ``rho_ref = rho(d) - g (d - d_ref)``. With
 ``depth_source="setpoint"`` the logged depth is ignored and the set depth is assumed (what a survey
-without a depth sensor would do; case (a) of the paper's point).
+without a depth sensor would do; case (a) of the paper's point). With ``depth_source="smoothed"`` the
+depth is the tine-depth estimator's, smoothed after the pass (:mod:`subsoil.estimation.smoother`;
+the ``depth_smoothed_m`` of a simulated survey's records), with the sinkage correction as for the
+measured depth.
 
 Bad records (malformed NMEA, GNSS gaps, NaN or unparsable values) are skipped and counted; the counts
 go into :attr:`Samples.counts` and one warning line (:meth:`Samples.warning`).
@@ -51,7 +54,7 @@ CSV_REQUIRED = ("t_s", "lat_deg", "lon_deg", "depth_m", "draught_n", "moisture_p
 CSV_OPTIONAL = ("speed_m_s", "fix_quality", "hdop", "altitude_m", "setpoint_depth_m", "depth_check_m",
                 "frame_pitch_rad", "frame_heave_m")
 IMU_COLUMNS = ("frame_pitch_rad", "frame_heave_m")
-DEPTH_SOURCES = ("measured", "setpoint")
+DEPTH_SOURCES = ("measured", "setpoint", "smoothed")
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _RUNLOG_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 # run-log cycle columns carried into the samples (every logged number)
@@ -355,15 +358,22 @@ def process_log(log: CompactionLog, model: DraughtModel, p: ProcessingParams, *,
         raise DataError(f"reference depth must be > 0 m, got {d_ref:g}")
     cyc = {k: np.asarray(v, float) for k, v in log.cycles.items()}
     n_total = cyc["t_s"].size
-    measured, depth_how, n_before, imu_aligned = (measured_depth(log, p) if depth_source == "measured"
-                                                  else MeasuredDepth(cyc["depth_measured_m"], "", 0, False))
+    if depth_source == "measured":
+        measured, depth_how, n_before, imu_aligned = measured_depth(log, p)
+    elif depth_source == "smoothed":
+        if not np.isfinite(cyc.get("depth_smoothed_m", np.zeros(0))).any():
+            raise DataError(f"{log.path}: log has no smoothed tine depth (depth_smoothed_m) to map at")
+        measured, depth_how, n_before, imu_aligned = MeasuredDepth(
+            cyc["depth_smoothed_m"], "the tine-depth estimator's, fixed-lag smoothed", 0, False)
+    else:
+        measured, depth_how, n_before, imu_aligned = MeasuredDepth(cyc["depth_measured_m"], "", 0, False)
     offset, n_checks, offset_se = sinkage_offset(log, measured)
     offset_from = "depth checks"
     if depth_offset_m is not None:
         offset, n_checks, offset_se, offset_from = float(depth_offset_m), 0, float("nan"), "given"
     elif not n_checks:
         offset, offset_from = p.depth_offset, "preset"
-    if depth_source == "measured":
+    if depth_source != "setpoint":
         depth = measured - offset
     else:
         depth, offset, n_checks, offset_se, offset_from = cyc["setpoint_depth_m"], 0.0, 0, float("nan"), "none"

@@ -32,6 +32,8 @@ class ProcessingParams:
                                                 "against the GGA altitude (subsoil.compaction.align)")
     heave_drift_min_track: float = param("s", ge=0, doc="shorter tracks keep their heave drift (the altitude "
                                                        "noise in a short fit costs more than the drift)")
+    depth_smoothing_lag: float = param("s", ge=0, doc="lag of the fixed-lag smoother of the estimated tine depth "
+                                                      "(subsoil.estimation.smoother)")
     depth_gradient: float = param("Mg/m^3/m", doc="bulk-density change per metre deeper (depth correction)")
     antenna_to_tine: float = param("m", doc="tine distance behind the GNSS antenna along the heading")
     min_speed: float = param("m/s", ge=0)

@@ -1,14 +1,20 @@
 """The paper's point, measured: map error against the true field with and without depth control.
 
-On the same random fields (same soil truth, same terrain):
+On the same random fields (same soil truth, same terrain), the cases of :data:`CASE_TABLE`:
 
 (a) ``depth_ignored``   no depth control, and the model assumes the set depth;
 (b) ``depth_corrected`` no depth control, the measured depth used in the model and the correction to
                         the reference depth;
 (c) ``controlled``      depth control (PIDF by default), measured depth used as in (b);
+(d) ``lqg_smoothed``    LQG with preview on the tine-depth estimator (designed for the survey's machine,
+                        field and speed, reading the estimation preset's sensors as in a trial), the
+                        samples mapped at the estimator's fixed-lag smoothed depth
+                        (:mod:`subsoil.estimation.smoother`, lag ``[processing] depth_smoothing_lag``);
 
 plus ``noise_free``: a map kriged the same way from the *true* bulk density at the reference depth at the
 sample positions of (c): the error of sampling and interpolation alone, the floor for (c).
+A study runs (a)-(c) and ``noise_free`` unless asked for more (:data:`PAPER_CASES`); ``subsoil survey
+--compare`` runs every case.
 
 The error is the RMSE [Mg m^-3] between the kriged map and the true bulk density at the reference
 depth, over the map cells whose centres lie in the field. Beside it, per case, the RMS error [m] of the
@@ -44,9 +50,35 @@ from .settings import MappingSettings
 from .survey import SoilTruth, SurveySettings, drive_lines, realise_truth, records_as_log, simulate_records, \
     write_survey_log
 
-__all__ = ["CASES", "map_rmse", "depth_error_rms", "FieldResult", "run_study", "summarise", "default_workers"]
+__all__ = ["Case", "CASE_TABLE", "CASES", "PAPER_CASES", "NOISE_FREE", "DRIVES", "map_rmse", "depth_error_rms",
+           "FieldResult", "run_study", "summarise", "default_workers"]
 
-CASES = ("depth_ignored", "depth_corrected", "controlled", "noise_free")
+
+@dataclass(frozen=True)
+class Case:
+    """A map of the study: the drive its log comes from (:data:`DRIVES`), the depth its processing uses
+    (``process_log``'s ``depth_source``) and its name in a table."""
+
+    name: str
+    drive: str
+    depth_source: str
+    label: str
+
+
+#: The drives of the survey lines: no control, the caller's controller, the LQG with preview.
+DRIVES = ("uncontrolled", "controlled", "lqg")
+#: Every mapped case (the module docstring's (a)-(d)).
+CASE_TABLE = (
+    Case("depth_ignored", "uncontrolled", "setpoint", "(a) no control, depth ignored"),
+    Case("depth_corrected", "uncontrolled", "measured", "(b) no control, measured depth used"),
+    Case("controlled", "controlled", "measured", "(c) control, measured depth used"),
+    Case("lqg_smoothed", "lqg", "smoothed", "(d) LQG with preview, smoothed estimated depth"),
+)
+#: The map kriged from the true density at the samples of (c).
+NOISE_FREE = "noise_free"
+CASES = tuple(c.name for c in CASE_TABLE) + (NOISE_FREE,)
+#: The paper's three cases and the floor: what a study runs by default.
+PAPER_CASES = ("depth_ignored", "depth_corrected", "controlled", NOISE_FREE)
 
 
 def map_rmse(grid: MapGrid, truth: SoilTruth, origin_utm: tuple[float, float]) -> float:
@@ -121,19 +153,37 @@ def _executor(workers: int):
     return ProcessPoolExecutor(workers, mp_context=ctx)
 
 
+def lqg_for_survey(s: SurveySettings, machine, field=None) -> tuple:
+    """(run-time controller, controller JSON) of case (d): the LQG with preview designed for the
+    survey's machine and field at its speed and set depth, on the estimation preset's sensors and the
+    wheel's error identified on that field (:func:`subsoil.design.lqg.design_lqg`)."""
+    from ..controllers.factory import from_json  # noqa: PLC0415
+    from ..design.lqg import design_lqg  # noqa: PLC0415
+    from ..estimation.settings import load_estimation  # noqa: PLC0415
+    from ..plant.field import load_field  # noqa: PLC0415
+    from ..sim.settings import load_sim_settings  # noqa: PLC0415
+
+    sv, settings = s.survey, load_sim_settings()
+    obj = design_lqg(machine, field or load_field(sv.field_preset), speed_m_s=sv.speed, fs=settings.control_rate,
+                     setpoint_m=sv.setpoint_depth, computation_delay=settings.computation_delay,
+                     estimation=load_estimation(field=sv.field_preset))
+    return from_json(obj), obj
+
+
 def _realise_truth(s: SurveySettings, truth_seq: np.random.SeedSequence) -> SoilTruth:
     return realise_truth(s, rng=np.random.default_rng(truth_seq))
 
 
 def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, *, seed: int, fields: int = 1,
-              controller=None, controller_json: dict | None = None, cases=CASES, resolution_m: float | None = None,
+              controller=None, controller_json: dict | None = None, cases=PAPER_CASES, resolution_m: float | None = None,
               out_dir: str | Path | None = None, machine=None, field=None, progress=None,
               workers: int | None = None) -> list[FieldResult]:
     """Survey ``fields`` random fields in the requested cases and map each (see module docstring).
 
-    All fields' lines are driven as one batch of the twin (one uncontrolled batch for (a) and (b), one
-    controlled batch for (c)); field ``j`` has its own soil truth and logger noise, the same in every
-    case. ``controller`` is the run-time controller of (c). With ``out_dir`` the first field's run logs
+    All fields' lines are driven as one batch of the twin per drive (one uncontrolled batch for (a) and
+    (b), one controlled batch for (c), one under the LQG for (d)); field ``j`` has its own soil truth,
+    terrain and logger noise, the same in every case. ``controller`` is the run-time controller of (c);
+    the LQG of (d) is designed here (:func:`lqg_for_survey`). With ``out_dir`` the first field's run logs
     and every case's map products are written under it. ``workers`` processes map the fields side by
     side (default :func:`default_workers`; 1: all in this process); the results do not depend on it.
     """
@@ -151,25 +201,32 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     terrain_seed = seed_of("survey terrain", seed)
     seqs = [tuple(sequence(name, seed, j) for name in ("survey truth", "survey loggers", "survey altitude"))
             for j in range(int(fields))]
-    need = {"uncontrolled": any(c in cases for c in ("depth_ignored", "depth_corrected")),
-            "controlled": any(c in cases for c in ("controlled", "noise_free"))}
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        raise ValueError(f"unknown study case {unknown[0]!r} (cases: {', '.join(CASES)})")
+    need = {c.drive for c in CASE_TABLE if c.name in cases or (c.name == "controlled" and NOISE_FREE in cases)}
+    drives = {"uncontrolled": (None, None), "controlled": (controller, controller_json)}
+    if "lqg" in need:
+        drives["lqg"] = lqg_for_survey(s, machine, field)
     n_workers = default_workers(fields) if workers is None else max(1, min(int(workers), int(fields)))
     n_lines = s.survey.lines
     with _executor(n_workers) as pool:
         truths = [pool.submit(_realise_truth, s, truth_seq) for truth_seq, _, _ in seqs]  # while the lines are driven
         driven = {}
-        for name, ctrl in (("uncontrolled", None), ("controlled", controller)):
-            if need[name]:
+        for name in DRIVES:
+            if name in need:
                 if progress:
                     progress(f"driving {fields} x {s.survey.lines} survey lines {name}")
-                driven[name] = drive_lines(s.survey, ctrl, seed=terrain_seed, fields=fields, machine=machine,
-                                           field=field)
+                driven[name] = drive_lines(s.survey, drives[name][0], seed=terrain_seed, fields=fields,
+                                           machine=machine, field=field,
+                                           smoothing_lag_s=mapping.processing.depth_smoothing_lag)
         if progress:
             progress(f"mapping {fields} field{'s' if fields > 1 else ''}"
                      + (f" in {n_workers} processes" if n_workers > 1 else ""))
         jobs = [pool.submit(_survey_field, j, s, mapping, model, truths[j].result(),
                             {name: lines.rows(j * n_lines, (j + 1) * n_lines) for name, lines in driven.items()},
-                            noise_seq, altitude_seq, controller_json, machine, out, fields, cases, resolution_m, seed)
+                            noise_seq, altitude_seq, {k: v[1] for k, v in drives.items()}, machine, out, fields,
+                            cases, resolution_m, seed)
                 for j, (_, noise_seq, altitude_seq) in enumerate(seqs)]
         results = []
         for j, job in enumerate(jobs):
@@ -180,13 +237,14 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
 
 
 def _survey_field(j: int, s: SurveySettings, mapping: MappingSettings, model: DraughtModel, truth: SoilTruth,
-                  rows: dict, noise_seq, altitude_seq, controller_json, machine, out: Path | None, fields: int,
+                  rows: dict, noise_seq, altitude_seq, controller_json: dict, machine, out: Path | None, fields: int,
                   cases, resolution_m, seed: int) -> FieldResult:
-    """Field ``j`` of a study: its loggers' records from its driven rows, its logs and maps."""
+    """Field ``j`` of a study: its loggers' records from its driven rows, its logs and maps
+    (``controller_json``: drive -> the JSON of its controller, None without)."""
     logs = {}
     outputs: dict = {}
     for name, lines in rows.items():
-        cj = controller_json if name == "controlled" else None
+        cj = controller_json.get(name)
         rec = simulate_records(s, truth, lines, rng=np.random.default_rng(noise_seq), controller_json=cj,
                                altitude_rng=np.random.default_rng(altitude_seq), machine=machine)
         if out is not None and j == 0:
@@ -212,28 +270,27 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
     bounds = _bounds(s, origin)
     rmse: dict = {c: None for c in CASES}
     points: dict = {c: None for c in CASES}
-    depth_err: dict = {c: None for c in CASES if c != "noise_free"}
+    depth_err: dict = {c.name: None for c in CASE_TABLE}
     warnings: list = []
     samples_c = None
     grids = {}
-    for case, log_name, depth_source in (("depth_ignored", "uncontrolled", "setpoint"),
-                                         ("depth_corrected", "uncontrolled", "measured"),
-                                         ("controlled", "controlled", "measured")):
-        if case not in cases and not (case == "controlled" and "noise_free" in cases):
+    for case in CASE_TABLE:
+        if case.name not in cases and not (case.name == "controlled" and NOISE_FREE in cases):
             continue
-        samples = process_log(logs[log_name], model, mapping.processing, reference_depth_m=truth.reference_depth_m,
-                              depth_source=depth_source)
+        samples = process_log(logs[case.drive], model, mapping.processing, reference_depth_m=truth.reference_depth_m,
+                              depth_source=case.depth_source)
         grid = map_samples(samples, mapping, resolution_m=resolution_m, bounds=bounds)
-        samples_c = samples if case == "controlled" else samples_c
-        if case not in cases:
+        samples_c = samples if case.name == "controlled" else samples_c
+        if case.name not in cases:
             continue
-        rmse[case] = map_rmse(grid, truth, origin)
-        points[case] = len(samples)
-        depth_err[case] = depth_error_rms(samples)
-        grids[case] = grid
-        warnings += [f"{case}: {w}" for w in ([samples.warning()] if samples.warning() else []) + list(grid.warnings)]
+        rmse[case.name] = map_rmse(grid, truth, origin)
+        points[case.name] = len(samples)
+        depth_err[case.name] = depth_error_rms(samples)
+        grids[case.name] = grid
+        warnings += [f"{case.name}: {w}" for w in ([samples.warning()] if samples.warning() else [])
+                     + list(grid.warnings)]
         if out is not None:
-            outputs[case] = write_products(out / case, samples, grid)
+            outputs[case.name] = write_products(out / case.name, samples, grid)
     if "noise_free" in cases and samples_c is not None:
         # the true density at every cleaned sample of (c), averaged over the same windows
         true_each, _, _ = truth.at(samples_c.points["easting_m"] - origin[0], samples_c.points["northing_m"] - origin[1])
@@ -253,7 +310,7 @@ def summarise(results: list[FieldResult]) -> dict:
         return None if v.size == 0 else {"mean": float(v.mean()), "min": float(v.min()), "max": float(v.max())}
 
     out: dict = {case: spread(r.rmse[case] for r in results) for case in CASES}
-    out["depth_error_m"] = {case: spread(r.depth_error_m.get(case) for r in results) for case in CASES[:3]}
+    out["depth_error_m"] = {c.name: spread(r.depth_error_m.get(c.name) for r in results) for c in CASE_TABLE}
     order = [r for r in results if None not in (r.rmse["depth_ignored"], r.rmse["depth_corrected"], r.rmse["controlled"])]
     out["ordered_fraction"] = (float(np.mean([r.rmse["controlled"] < r.rmse["depth_corrected"] < r.rmse["depth_ignored"]
                                               for r in order])) if order else None)

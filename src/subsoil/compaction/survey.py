@@ -17,6 +17,10 @@ the true soil, the true depth gives the true draught (draught model of the soil 
 loggers add their noise: load cell (relative), NIR moisture (absolute) and RTK GNSS at the antenna,
 ``antenna_to_tine`` ahead of the tine, written as GGA and RMC sentences at a real location.
 The log is the subsoil run log (:mod:`subsoil.runlog`), the same as the real-time loop writes.
+A controller behind the tine-depth estimator (the LQG) is driven as a trial drives it, reading its
+sensors through the estimator, and its record is smoothed after the pass
+(:mod:`subsoil.estimation.smoother`): the records then carry the smoothed tine depth
+(``depth_smoothed_m``, a product of the record, not a logged channel), the depth a map of that survey uses.
 
 The map of a simulated survey is made from the records directly (:func:`records_as_log`), not from
 sentences formatted and parsed again: the fixes carry what the sentences say, each number rounded
@@ -203,19 +207,33 @@ class LineRecords:
     frame_pitch_rad: np.ndarray | None = None  # truth, before the IMU's errors
     tine_height_m: np.ndarray | None = None
     body_height_m: np.ndarray | None = None  # the tractor body at the tine (the antenna's ride), truth
+    #: behind the tine-depth estimator: its fixed-lag smoothed depth (m) and that depth's standard
+    #: deviation (m, per record), and the filter's own depth (m), at the records
+    depth_smoothed_m: np.ndarray | None = None
+    depth_smoothed_sd_m: np.ndarray | None = None
+    depth_estimated_m: np.ndarray | None = None
 
     def rows(self, start: int, stop: int) -> "LineRecords":
         """Lines ``start:stop`` only (e.g. one field of a batch driven together)."""
         cut = (lambda a: None if a is None else a[start:stop])
         return LineRecords(self.s_m, self.depth_true_m[start:stop], self.depth_measured_m[start:stop],
                            self.command_v[start:stop], cut(self.lvdt_v), cut(self.ultrasonic_m), self.setpoint_depth_m,
-                           cut(self.frame_pitch_rad), cut(self.tine_height_m), cut(self.body_height_m))
+                           cut(self.frame_pitch_rad), cut(self.tine_height_m), cut(self.body_height_m),
+                           cut(self.depth_smoothed_m), self.depth_smoothed_sd_m, cut(self.depth_estimated_m))
 
 
-def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, machine=None, field=None) -> LineRecords:
+def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, machine=None, field=None,
+                smoothing_lag_s: float | None = None, estimation=None) -> LineRecords:
     """Drive every line of ``fields`` surveys with the closed-loop twin, all as one batch.
 
     Row ``j * sv.lines + i`` is line ``i`` of field ``j``; each row has its own random terrain.
+
+    A controller behind the tine-depth estimator (:class:`~subsoil.controllers.lqg.EstimatorLoop`, the
+    LQG) reads its sensors as in a trial (:class:`~subsoil.sim.trials.EstimatorFeed` of the twin's
+    readings, :class:`~subsoil.estimation.sensors.TwinSensors`; ``estimation`` their noise, default the
+    estimation preset's for the field), and with ``smoothing_lag_s`` its record (every reading it was
+    given, every command it was told) is smoothed afterwards at that lag
+    (:func:`subsoil.estimation.smoother.smooth`): the records then hold the smoothed depth.
     """
     from ..machine import load_machine  # noqa: PLC0415 (the simulator is heavy; load only to drive)
     from ..plant.field import load_field  # noqa: PLC0415
@@ -223,14 +241,83 @@ def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, mac
 
     machine = machine or load_machine(sv.machine_preset)
     field = field or load_field(sv.field_preset)
-    res = run_pass(machine, field, controller, speed_m_s=sv.speed, length_m=sv.field_length,
-                   batch=sv.lines * int(fields), seed=seed, setpoint_depth_m=sv.setpoint_depth,
-                   sensor=sv.depth_sensor, output_rate_hz=sv.log_rate)
+    batch = sv.lines * int(fields)
+    kwargs = dict(speed_m_s=sv.speed, length_m=sv.field_length, batch=batch, seed=seed,
+                  setpoint_depth_m=sv.setpoint_depth, sensor=sv.depth_sensor, output_rate_hz=sv.log_rate)
+    from ..controllers.lqg import EstimatorLoop  # noqa: PLC0415
+
+    smoothed = {}
+    if isinstance(controller, EstimatorLoop):
+        res, smoothed = _drive_estimator_loop(sv, controller, machine, field, batch, seed, kwargs,
+                                              smoothing_lag_s, estimation)
+    else:
+        res = run_pass(machine, field, controller, **kwargs)
     s = np.asarray(res.x_m, float)
     s = s - s[0]
     return LineRecords(s, np.asarray(res.depth_true_m), np.asarray(res.depth_measured_m), np.asarray(res.command_v),
                        getattr(res, "lvdt_v", None), getattr(res, "ultrasonic_m", None), float(res.setpoint_depth_m),
-                       np.asarray(res.frame_pitch_rad), np.asarray(res.tine_height_m), np.asarray(res.body_height_m))
+                       np.asarray(res.frame_pitch_rad), np.asarray(res.tine_height_m), np.asarray(res.body_height_m),
+                       **smoothed)
+
+
+class _Recorded:
+    """A reading source that keeps what it gave (the estimator's readings, sample by sample)."""
+
+    def __init__(self, source):
+        self.source, self.given = source, []
+
+    def reset(self) -> None:
+        self.source.reset()
+        self.given = []
+
+    def __call__(self, r) -> dict:
+        out = {k: np.array(v, float) for k, v in self.source(r).items()}
+        self.given.append(out)
+        return out
+
+
+def _drive_estimator_loop(sv, loop, machine, field, batch: int, seed: int, kwargs: dict, lag_s, estimation):
+    """The survey driven by ``loop`` as a trial drives it (its sensors through the feed), and its
+    record smoothed: (PassResult, LineRecords fields of the estimate at the records)."""
+    from ..estimation.sensors import TwinSensors  # noqa: PLC0415
+    from ..estimation.settings import load_estimation  # noqa: PLC0415
+    from ..estimation.smoother import lag_samples, smooth  # noqa: PLC0415
+    from ..sim.bank import ControllerBank  # noqa: PLC0415
+    from ..sim.closed_loop import run_pass  # noqa: PLC0415
+    from ..sim.rng import generator  # noqa: PLC0415
+    from ..sim.trials import EstimatorFeed  # noqa: PLC0415
+
+    estimation = estimation or load_estimation(field=sv.field_preset)
+    fs = loop.fs
+    n = int(np.floor(sv.field_length / sv.speed * fs)) + 1  # run_pass's control samples
+    source = _Recorded(TwinSensors(machine, estimation, loop.model.sensors, batch=batch, n_samples=n,
+                                   dt_s=1.0 / fs, rng=generator("estimator sensors", seed)))
+    commands = []
+
+    class _Bank(ControllerBank):  # keeps every command the loop gave (and told its estimator)
+        def step(self, measurement, setpoint, dt):
+            out = super().step(measurement, setpoint, dt)
+            commands.append(out.copy())
+            return out
+
+        def reset(self):
+            super().reset()
+            commands.clear()
+
+    bank = _Bank([loop], batch, machine.hitch.v_nominal, fs)
+    feed = EstimatorFeed(bank, {0: loop}, sv.depth_sensor)
+    kept = loop.source
+    loop.source = source
+    try:
+        res = run_pass(machine, field, bank, measurement=feed, **kwargs)
+    finally:
+        loop.source = kept
+    if lag_s is None:
+        return res, {}
+    out = smooth(loop.model, source.given, np.array(commands), lag_samples(lag_s, 1.0 / fs))
+    decim = round(fs / sv.log_rate)  # run_pass records every decim-th control sample from the first
+    return res, {"depth_smoothed_m": out.depth_m[:, ::decim], "depth_smoothed_sd_m": np.sqrt(out.variance_m2[::decim]),
+                 "depth_estimated_m": out.filtered_m[:, ::decim]}
 
 
 def _start_time(sv: SurveyParams) -> _dt.datetime:
@@ -298,6 +385,8 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
         cols["lvdt_v"] = []
     if lines.ultrasonic_m is not None:
         cols["ultrasonic_m"] = []
+    if lines.depth_smoothed_m is not None:
+        cols["depth_smoothed_m"] = []
     gnss: dict[str, list] = {k: [] for k in ("t_s", "lat_deg", "lon_deg", "altitude_m", "course_deg")}
     events: list = []
     # the antenna's altitude: the field's, plus the tractor body's vertical motion at the antenna
@@ -339,6 +428,8 @@ def simulate_records(s: SurveySettings, truth: SoilTruth, lines: LineRecords, *,
             cols["lvdt_v"].append(lines.lvdt_v[i])
         if lines.ultrasonic_m is not None:
             cols["ultrasonic_m"].append(lines.ultrasonic_m[i])
+        if lines.depth_smoothed_m is not None:
+            cols["depth_smoothed_m"].append(lines.depth_smoothed_m[i])
     cycles = {k: np.concatenate(v) for k, v in cols.items()}
     # spade checks: the operator stops, digs out the tine's furrow and reads its true depth (with ruler
     # error) at random moments; logged as events, they give the map its per-field sinkage correction
@@ -375,11 +466,12 @@ def _frame_imu(imu, lines: LineRecords, dt: float, rng: np.random.Generator) -> 
 
 def write_survey_log(path: str | Path, rec: SurveyRecords, meta: dict | None = None) -> dict:
     """Write simulated records as a subsoil run log (SQLite); return a summary."""
-    from ..runlog import RunLogWriter  # noqa: PLC0415
+    from ..runlog import CYCLE_COLUMNS, RunLogWriter  # noqa: PLC0415
 
     info = dict(rec.meta)
     info.update(meta or {})
-    names = list(rec.cycles)
+    # what the loggers wrote: the smoothed depth is made from the record afterwards, not logged
+    names = [k for k in rec.cycles if k in CYCLE_COLUMNS]
     n = rec.cycles["t_s"].size
     nmea = rec.nmea()
     by_time = sorted(nmea, key=lambda r: r[0])

@@ -34,12 +34,20 @@ LANE = 20.0  # m
 GAP = 6.0  # m between the two lanes
 
 
-def _gga(lat: float, lon: float, alt: float) -> str:
+def _gga(lat: float, lon: float, alt: float, hdop: float = 0.8, satellites: int = 12) -> str:
     def dm(x: float, width: int) -> str:
         d = int(abs(x))
         return f"{d:0{width}d}{(abs(x) - d) * 60:010.7f}"
-    return str(pynmea2.GGA("GP", "GGA", ("100000.00", dm(lat, 2), "N", dm(lon, 3), "E", "4", "12", "0.8",
-                                         f"{alt:.1f}", "M", "47.0", "M", "", "")))
+    return str(pynmea2.GGA("GP", "GGA", ("100000.00", dm(lat, 2), "N", dm(lon, 3), "E", "4", f"{satellites:02d}",
+                                         f"{hdop:.1f}", f"{alt:.1f}", "M", "47.0", "M", "", "")))
+
+
+def _hdop(fix: int) -> float:
+    return 0.6 + 0.1 * (fix % 7)
+
+
+def _satellites(fix: int) -> int:
+    return 9 + fix % 5
 
 
 def _track(t: float) -> tuple[float, float]:
@@ -66,7 +74,7 @@ def _lanes_log(path: Path, *, gnss: bool = True) -> None:
             if gnss and k % 3 == 0:
                 de, dn = _track(t)
                 lon, lat = inv.transform(e0 + de, n0 + dn)
-                log.nmea(t, _gga(lat, lon, 60.0 + 0.01 * k))
+                log.nmea(t, _gga(lat, lon, 60.0 + 0.01 * k, _hdop(k // 3), _satellites(k // 3)))
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +106,10 @@ def test_log_export_reimports_to_the_same_points_and_values(lanes, tmp_path, cap
     assert np.max(np.abs(log.lat_deg - placed["lat_deg"])) <= 0.5e-7 + 1e-12
     assert np.max(np.abs(log.lon_deg - placed["lon_deg"])) <= 0.5e-7 + 1e-12
     assert set(log.status) == {4}  # GGA quality 4 is PositionStatus 4, RTK fixed
+    # each record carries the HDOP and satellites of the fix it was placed after (every third cycle)
+    fix = np.asarray(keep) // 3
+    assert np.allclose(log.hdop, [_hdop(f) for f in fix], atol=1e-9)
+    assert np.array_equal(log.satellites, [_satellites(f) for f in fix])
     for key, column in (("setpoint_tillage_depth", "setpoint_depth_m"), ("actual_tillage_depth", "depth_measured_m"),
                         ("actual_speed", "speed_m_s"), ("draught_force", "draught_n")):
         want, got = cycles[column][keep], log.values[key]

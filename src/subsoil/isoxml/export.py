@@ -5,7 +5,8 @@ inside the GNSS span is a time-log record at the log's start time plus its ``t_s
 the GeoPackage export
 (:func:`subsoil.runlog.gnss.place_cycles`), with the fix quality of the last fix as PositionStatus
 (GGA quality and ISO 11783-10 PositionStatus share their codes 0-8; a fix from RMC only is 1, "GNSS
-fix") and the GGA altitude as PositionUp when every fix has one. Values, in the records where the cycle
+fix"), its HDOP and satellites in use when every fix has them, and the GGA altitude as PositionUp when
+every fix has one. Values, in the records where the cycle
 has them:
 
 ====================  ===========================================  ======
@@ -175,8 +176,10 @@ def write_log_taskdata(out: str | Path, cycles: dict, nmea: list, meta: dict, *,
     last_fix = np.clip(np.searchsorted(fixes.t_s, t, side="right") - 1, 0, len(fixes) - 1)
     status = np.where(fixes.quality[last_fix] == _RMC_ONLY, _GNSS_FIX, fixes.quality[last_fix])
     up = np.interp(t, fixes.t_s, fixes.alt_m) if np.isfinite(fixes.alt_m).all() else None
+    hdop = fixes.hdop[last_fix] if np.isfinite(fixes.hdop).all() else None
+    satellites = fixes.satellites[last_fix] if (fixes.satellites >= 0).all() else None
     values = _values({c: np.asarray(v)[keep] for c, v in cycles.items() if c not in ("mode", "fault")}, LOG_VALUES)
-    log = TimeLog(_times(start, t), placed["lat_deg"], placed["lon_deg"], up, status, values)
+    log = TimeLog(_times(start, t), placed["lat_deg"], placed["lon_deg"], up, status, values, hdop, satellites)
     boundary = _hull(placed["easting_m"], placed["northing_m"], placed["crs"])
     td = TaskData(designator, boundary, timelogs=(log,), origin=_FROM_MACHINE, task_status=_COMPLETED,
                   client_name=_client_name() if client_name is None else client_name)

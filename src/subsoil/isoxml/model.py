@@ -29,6 +29,10 @@ class TimeLog:
         Height above the ellipsoid or sea level as the receiver gives it [m]; None when not logged.
     status : numpy.ndarray or None
         Position status (ISO 11783-10 PositionStatus: 0 no fix, 1 GNSS, 2 DGNSS, 4 RTK fixed, 5 RTK float).
+    hdop : numpy.ndarray or None
+        Horizontal dilution of precision of each record's fix (HDOP, 0.1 resolution); None when not logged.
+    satellites : numpy.ndarray or None
+        Satellites in use for each record's fix; None when not logged.
     values : dict of str to numpy.ndarray
         Process data by DDI key, SI units, NaN where a record lacks the value.
     """
@@ -39,6 +43,8 @@ class TimeLog:
     up_m: np.ndarray | None = None
     status: np.ndarray | None = None
     values: dict = field(default_factory=dict)
+    hdop: np.ndarray | None = None
+    satellites: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(np.asarray(self.time).size)

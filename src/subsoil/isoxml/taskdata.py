@@ -84,6 +84,15 @@ def _timelog_file(log: TimeLog, keys: list[str]) -> tuple[tlg.TimeLogHeader, byt
     if log.status is not None:
         cols.append(np.asarray(log.status))
         position.append("status")
+    if log.hdop is not None:
+        hdop = np.asarray(log.hdop, float)
+        if not np.isfinite(hdop).all():
+            raise DataError("time log: HDOP is logged but some records lack it")
+        cols.append(np.rint(hdop / tlg.DOP_PER_COUNT))
+        position.append("hdop")
+    if log.satellites is not None:
+        cols.append(np.asarray(log.satellites))
+        position.append("satellites")
     counts = [ddi(k).to_counts(log.values[k]) for k in keys]
     header = tlg.TimeLogHeader(tuple(position), tuple((ddi(k).number, _DET) for k in keys))
     data = tlg.encode_arrays(header, ms, day, np.column_stack(cols).astype(np.int64).reshape(n, len(cols)),
@@ -267,7 +276,8 @@ def _read_timelog(directory: Path, name: str) -> TimeLog:
             raise DataError(f"{head_path}: DDI {number} ({number:04X}) is not one subsoil knows")
         values[d.key] = d.to_si(np.ma.masked_array(rec["counts"][j], mask=~rec["present"][j]))
     return TimeLog(time, col["north"] * tlg.DEGREE_PER_COUNT, col["east"] * tlg.DEGREE_PER_COUNT,
-                   col["up"] * _M_PER_MM if "up" in col else None, col.get("status"), values)
+                   col["up"] * _M_PER_MM if "up" in col else None, col.get("status"), values,
+                   col["hdop"] * tlg.DOP_PER_COUNT if "hdop" in col else None, col.get("satellites"))
 
 
 def _read_grid(directory: Path, el: etree._Element, zones: dict, where: str) -> Grid:

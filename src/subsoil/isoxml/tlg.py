@@ -37,7 +37,7 @@ from lxml import etree
 
 from ..errors import DataError
 
-__all__ = ["POSITION_FIELDS", "DEGREE_PER_COUNT", "TimeLogHeader", "TimeLogRecord", "encode_record", "encode",
+__all__ = ["POSITION_FIELDS", "DEGREE_PER_COUNT", "DOP_PER_COUNT", "TimeLogHeader", "TimeLogRecord", "encode_record", "encode",
            "decode", "encode_arrays", "decode_arrays", "header_element", "parse_header", "time_counts", "counts_of_times",
            "times_of_counts", "MS_PER_DAY"]
 
@@ -49,6 +49,8 @@ _CODE = {name: code for name, _a, code in POSITION_FIELDS}
 
 #: Resolution of PositionNorth and PositionEast in a record (ISO 11783-10): 1e-7 degree.
 DEGREE_PER_COUNT = 1e-7
+#: Resolution of PDOP and HDOP in a record (ISO 11783-10): 0.1.
+DOP_PER_COUNT = 0.1
 
 _EPOCH64 = np.datetime64("1980-01-01T00:00:00", "ms")  # ISO 11783-10: dates are days since 1980-01-01
 MS_PER_DAY = 86_400_000

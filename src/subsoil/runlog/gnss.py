@@ -27,13 +27,17 @@ __all__ = ["Fixes", "parse_fixes", "utm_crs", "place_cycles"]
 
 @dataclass(frozen=True)
 class Fixes:
-    """GNSS fixes: times (s, log clock), latitude/longitude (deg), altitude (m, NaN if absent)."""
+    """GNSS fixes: times (s, log clock), latitude/longitude (deg), altitude (m, NaN if absent), and the
+    receiver's own account of each fix: horizontal dilution of precision (NaN if absent) and satellites
+    in use (-1 if absent); a fix from RMC has neither."""
 
     t_s: np.ndarray
     lat_deg: np.ndarray
     lon_deg: np.ndarray
     alt_m: np.ndarray
     quality: np.ndarray  # GGA fix quality (0 none, 1 GPS, 2 DGPS, 4 RTK fixed, 5 RTK float); -1 from RMC
+    hdop: np.ndarray
+    satellites: np.ndarray
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -50,17 +54,22 @@ def parse_fixes(rows: list[tuple[float, str]]) -> Fixes:
         kind = getattr(msg, "sentence_type", "")
         try:
             if kind == "GGA" and int(msg.gps_qual or 0) > 0 and msg.lat:
-                alt = float(msg.altitude) if msg.altitude not in (None, "") else np.nan
-                gga.append((t, msg.latitude, msg.longitude, alt, int(msg.gps_qual)))
+                gga.append((t, msg.latitude, msg.longitude, _number(msg.altitude), int(msg.gps_qual),
+                            _number(msg.horizontal_dil), _number(msg.num_sats, -1.0)))
             elif kind == "RMC" and msg.status == "A" and msg.lat:
-                rmc.append((t, msg.latitude, msg.longitude, np.nan, -1))
+                rmc.append((t, msg.latitude, msg.longitude, np.nan, -1, np.nan, -1.0))
         except (TypeError, ValueError):
             continue
     chosen = gga or rmc
-    arr = np.array(chosen, dtype=float).reshape(-1, 5)
+    arr = np.array(chosen, dtype=float).reshape(-1, 7)
     order = np.argsort(arr[:, 0], kind="stable")
     arr = arr[order]
-    return Fixes(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4].astype(int))
+    return Fixes(arr[:, 0], arr[:, 1], arr[:, 2], arr[:, 3], arr[:, 4].astype(int), arr[:, 5], arr[:, 6].astype(int))
+
+
+def _number(field, missing: float = np.nan) -> float:
+    """A numeric NMEA field; an empty one is ``missing``."""
+    return float(field) if field not in (None, "") else missing
 
 
 def utm_crs(lat_deg: float, lon_deg: float) -> CRS:

@@ -226,3 +226,63 @@ def test_a_map_without_a_start_time_is_a_grid_and_a_boundary_only(tmp_path):
     assert np.nanmax(np.abs(got - want)) <= 0.0005 + 1e-12
     # cells as tall as the map's: 5 m is 4.5e-5 deg of latitude (about 111.25 km a degree at 50.9 N)
     assert td.grid.cell_north_deg == pytest.approx(res / 111_250, rel=0.01)
+
+
+def _vector(path: Path, geoms, crs: str | None, driver: str = "GPKG") -> Path:
+    import pyogrio.raw
+
+    kind = geoms[0].geom_type
+    pyogrio.raw.write(str(path), shapely.to_wkb(geoms), [], [], driver=driver, geometry_type=kind, crs=crs)
+    return path
+
+
+def _field_outline(de: float = 0.0) -> shapely.Polygon:
+    """A field around the lanes (UTM), its corner ``de`` m east of theirs."""
+    e0, n0 = Transformer.from_crs("EPSG:4326", UTM, always_xy=True).transform(LON0, LAT0)
+    return shapely.box(e0 - 10 + de, n0 - 10, e0 + GAP + 10 + de, n0 + LANE + 10)
+
+
+def test_a_boundary_file_is_the_partfield_outline(lanes, tmp_path, capsys):
+    path = _vector(tmp_path / "field.gpkg", [_field_outline()], UTM)
+    out = tmp_path / "stick"
+    assert main(["log", "export", str(lanes), "--format", "isoxml", "--out", str(out), "--boundary", str(path)]) == 0
+    assert f"the partfield boundary from {path}" in capsys.readouterr().out
+    td = read_taskdata(out / "TASKDATA")
+    fwd = Transformer.from_crs("EPSG:4326", UTM, always_xy=True)
+    back = shapely.transform(td.boundary, lambda xy: np.column_stack(fwd.transform(xy[:, 0], xy[:, 1])))
+    # the field's outline to the PNT's 1e-9 degree (0.1 mm), not the lanes' hull
+    assert back.hausdorff_distance(_field_outline()) < 1e-3
+    assert back.area == pytest.approx((GAP + 20) * (LANE + 20), rel=1e-6)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("elsewhere", "the boundary holds none of the {n} positions: is it this field's?"),
+    ("points", "a boundary is a polygon layer, this one holds Point"),
+    ("no crs", "the boundary has no CRS: save it with one (e.g. EPSG:4326)"),
+    ("missing", "not a readable boundary file (GeoPackage, shapefile, GeoJSON)"),
+])
+def test_a_bad_boundary_is_one_line_and_exit_2(lanes, tmp_path, capsys, case, message):
+    if case == "elsewhere":
+        path = _vector(tmp_path / "b.gpkg", [_field_outline(de=500.0)], UTM)
+    elif case == "points":
+        path = _vector(tmp_path / "b.gpkg", [shapely.Point(0, 0)], UTM)
+    elif case == "no crs":
+        path = _vector(tmp_path / "b.shp", [_field_outline()], None, driver="ESRI Shapefile")
+    else:
+        path = tmp_path / "nowhere.gpkg"
+    out = tmp_path / "stick"
+    assert main(["log", "export", str(lanes), "--format", "isoxml", "--out", str(out), "--boundary", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("subsoil log: error: ")
+    with RunLogReader(lanes) as r:
+        n = place_cycles(r.cycles()["t_s"], parse_fixes(r.nmea()))["index"].size
+    assert message.format(n=n) in err
+    assert not (out / "TASKDATA").exists()
+
+
+def test_a_boundary_is_refused_for_the_log_s_own_formats(lanes, tmp_path, capsys):
+    assert main(["log", "export", str(lanes), "--format", "csv", "--out", str(tmp_path / "a.csv"),
+                 "--boundary", "field.gpkg"]) == 2
+    assert capsys.readouterr().err == ("subsoil log: error: --boundary is for --format isoxml (a partfield's outline), "
+                                       "not csv\n")
+    assert not (tmp_path / "a.csv").exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..errors import ConfigError
 from ..runlog import FORMATS, RunLogReader, export_log
 from ._common import add_json, emit
 
@@ -20,6 +21,9 @@ def register(sub) -> None:
                     help="output file (an existing one only with --force); for isoxml the folder that receives "
                          "TASKDATA/ (the USB stick's root for a terminal)")
     ex.add_argument("--force", action="store_true", help="replace an existing --out file (never a run log)")
+    ex.add_argument("--boundary", default=None, metavar="FILE",
+                    help="isoxml: the field's boundary (a polygon layer: GeoPackage, shapefile, GeoJSON) as the "
+                         "partfield's outline (default: the outline of the track)")
     add_json(ex)
     ex.set_defaults(func=run_export)
     show = verbs.add_parser("show", help="print a run log's meta, cycle count, faults and GNSS count")
@@ -31,14 +35,19 @@ def register(sub) -> None:
 def run_export(args) -> int:
     if args.format == "isoxml":
         from ..isoxml.export import export_run_log  # noqa: PLC0415 (lxml and shapely only for this format)
+        from ..isoxml.geometry import read_boundary  # noqa: PLC0415
 
-        summary = export_run_log(args.log, args.out, force=args.force)
+        boundary = None if args.boundary is None else read_boundary(args.boundary)
+        summary = export_run_log(args.log, args.out, force=args.force, boundary=boundary)
+    elif args.boundary is not None:
+        raise ConfigError(f"--boundary is for --format isoxml (a partfield's outline), not {args.format}")
     else:
         summary = export_log(args.log, args.out, args.format, force=args.force)
     text = f"{summary['rows']} cycles of {args.log} -> {summary.get('taskdata', args.out)} ({args.format})"
     if args.format == "isoxml":
         text += (f"; {summary['records']} time-log records on GNSS positions, DDIs {', '.join(summary['ddis'])}"
-                 + ("" if summary["boundary"] else "; no partfield boundary (the track encloses no area)"))
+                 + ("; the partfield boundary from " + args.boundary if args.boundary
+                    else "" if summary["boundary"] else "; no partfield boundary (the track encloses no area)"))
     elif "placed" in summary:
         text += f"; {summary['placed']} placed on GNSS positions, CRS {summary['crs']}"
     if summary.get("nmea_undecodable"):

@@ -23,8 +23,10 @@ dry bulk density in kg m^-3 at the map's reference depth, on cells of the map's 
 longitude, each the value of the map cell its centre falls in (no value: 0), and the mapped samples
 as a time log with their depth used (DDI 52), draught and bulk density.
 
-The partfield boundary of both is the convex hull of the positions: the area that was surveyed, the
-one outline a log knows (a log along one straight line has no area and so no boundary). The set goes
+The partfield boundary of both is the field's own when one is given (``--boundary FILE``: a polygon
+layer, :func:`~subsoil.isoxml.geometry.read_boundary`), else the convex hull of the positions: the
+area that was surveyed, the one outline a log knows (a log along one straight line has no area and so
+no boundary). A given boundary that holds none of the positions is refused: it is another field's. The set goes
 into ``OUT/TASKDATA/``, the folder a terminal looks for on a USB stick; it is written whole or not at
 all, and an earlier one is replaced only when subsoil wrote it.
 """
@@ -96,6 +98,16 @@ def _hull(easting_m, northing_m, crs: CRS):
     return to_wgs84(hull, crs) if hull.geom_type == "Polygon" and round(hull.area) > 0 else None
 
 
+def _boundary(given, easting_m, northing_m, crs: CRS, where: str):
+    """The partfield boundary: ``given`` (lon/lat) when it holds any of the positions, else the hull."""
+    if given is None:
+        return _hull(easting_m, northing_m, crs)
+    lon, lat = Transformer.from_crs(crs, "EPSG:4326", always_xy=True).transform(easting_m, northing_m)
+    if not shapely.contains_xy(given, np.asarray(lon), np.asarray(lat)).any():
+        raise DataError(f"{where}: the boundary holds none of the {np.size(easting_m)} positions: is it this field's?")
+    return given
+
+
 def _values(columns: dict, mapping: dict) -> dict:
     return {k: np.asarray(columns[c], float) for k, c in mapping.items()
             if c in columns and np.isfinite(np.asarray(columns[c], float)).any()}
@@ -130,10 +142,10 @@ def _write(out: str | Path, td: TaskData) -> Path:
     return folder / TASKDATA_NAME
 
 
-def export_run_log(log: str | Path, out: str | Path, *, force: bool = False) -> dict:
+def export_run_log(log: str | Path, out: str | Path, *, force: bool = False, boundary=None) -> dict:
     """``subsoil log export --format isoxml``: the run log ``log`` as ``out/TASKDATA``; return a summary
     (``rows``, and :func:`write_log_taskdata`'s). An existing ``out/TASKDATA`` is replaced only with
-    ``force``."""
+    ``force``. ``boundary``: the field's outline (lon/lat polygon), else the track's hull."""
     log, out = Path(log), Path(out)
     if taskdata_folder(out).exists() and not force:
         raise DataError(f"{taskdata_folder(out)}: already exists (give --force to replace it)")
@@ -145,13 +157,13 @@ def export_run_log(log: str | Path, out: str | Path, *, force: bool = False) -> 
     summary = {"log": str(log), "out": str(out), "format": "isoxml", "rows": int(cycles["t_s"].size)}
     if undecodable:
         summary["nmea_undecodable"] = undecodable
-    summary.update(write_log_taskdata(out, cycles, nmea, meta, where=str(log)))
+    summary.update(write_log_taskdata(out, cycles, nmea, meta, where=str(log), boundary=boundary))
     summary["placed"] = summary["records"]
     return summary
 
 
 def write_log_taskdata(out: str | Path, cycles: dict, nmea: list, meta: dict, *, designator: str = "Subsoiling",
-                       client_name: int | None = None, where: str = "run log") -> dict:
+                       client_name: int | None = None, where: str = "run log", boundary=None) -> dict:
     """Write the cycles of a run log as ``out/TASKDATA``; return a summary.
 
     Parameters
@@ -161,6 +173,7 @@ def write_log_taskdata(out: str | Path, cycles: dict, nmea: list, meta: dict, *,
     nmea : its ``(t_s, sentence)`` rows.
     meta : its meta (``start_time`` gives the records' date and time).
     client_name : the 64-bit ISO NAME of the logging ECU (default the realtime preset's ``[isobus.name]``).
+    boundary : the field's outline (lon/lat polygon); default the hull of the positions.
 
     Raises :class:`DataError` (:data:`NO_FIXES`) for a log without GNSS fixes.
     """
@@ -180,7 +193,7 @@ def write_log_taskdata(out: str | Path, cycles: dict, nmea: list, meta: dict, *,
     satellites = fixes.satellites[last_fix] if (fixes.satellites >= 0).all() else None
     values = _values({c: np.asarray(v)[keep] for c, v in cycles.items() if c not in ("mode", "fault")}, LOG_VALUES)
     log = TimeLog(_times(start, t), placed["lat_deg"], placed["lon_deg"], up, status, values, hdop, satellites)
-    boundary = _hull(placed["easting_m"], placed["northing_m"], placed["crs"])
+    boundary = _boundary(boundary, placed["easting_m"], placed["northing_m"], placed["crs"], where)
     td = TaskData(designator, boundary, timelogs=(log,), origin=_FROM_MACHINE, task_status=_COMPLETED,
                   client_name=_client_name() if client_name is None else client_name)
     path = _write(out, td)
@@ -213,11 +226,12 @@ def lonlat_grid(grid, crs, key: str = "dry_bulk_density", zone_code: int = 1) ->
 
 
 def write_map_taskdata(out: str | Path, samples, grid, *, meta: dict | None = None, designator: str = "Compaction map",
-                       client_name: int | None = None, where: str = "map") -> dict:
+                       client_name: int | None = None, where: str = "map", boundary=None) -> dict:
     """Write a map (:class:`subsoil.compaction.process.Samples` and their kriged grid) as ``out/TASKDATA``.
 
     The samples become a time log when ``meta`` gives the log's ``start_time`` (a CSV log has none; the
-    grid and boundary are written all the same). Returns a summary.
+    grid and boundary are written all the same). ``boundary``: the field's outline (lon/lat polygon),
+    else the samples' hull. Returns a summary.
     """
     p = samples.points
     if not len(samples):
@@ -229,7 +243,7 @@ def write_map_taskdata(out: str | Path, samples, grid, *, meta: dict | None = No
         status = np.where(np.isfinite(status) & (status >= 0), status, _GNSS_FIX).astype(int)
         timelogs = (TimeLog(_times(_start_time(meta, where), p["t_s"]), np.asarray(p["lat_deg"], float),
                             np.asarray(p["lon_deg"], float), None, status, _values(p, MAP_VALUES)),)
-    boundary = _hull(p["easting_m"], p["northing_m"], samples.crs)
+    boundary = _boundary(boundary, p["easting_m"], p["northing_m"], samples.crs, where)
     td = TaskData(designator, boundary, timelogs=timelogs, grid=g, origin=_FROM_MACHINE, task_status=_COMPLETED,
                   client_name=(_client_name() if timelogs else 0) if client_name is None else client_name)
     path = _write(out, td)

@@ -3,6 +3,9 @@
 A ``PLN`` holds one polygon: an exterior ring (``LSG`` type 1) and its holes (``LSG`` type 2), each a
 list of ``PNT`` (type 2, "other") with latitude ``C`` and longitude ``D`` in degrees to 9 decimals,
 the resolution the standard gives them. A MultiPolygon becomes one PLN per part.
+
+A field's own boundary, as a farm management system or QGIS keeps it (GeoPackage, shapefile,
+GeoJSON: any polygon layer GDAL reads, with its CRS), is read by :func:`read_boundary`.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ from shapely.geometry import MultiPolygon, Polygon
 from ..errors import DataError
 
 __all__ = ["WGS84", "to_wgs84", "from_wgs84", "polygon_parts", "pln_elements", "polygon_from_pln",
-           "geodesic_area_m2", "check_polygon"]
+           "geodesic_area_m2", "check_polygon", "read_boundary"]
 
 WGS84 = CRS.from_epsg(4326)
 _DECIMALS = 9  # PNT C and D: xs:decimal with 9 fraction digits
@@ -100,3 +103,26 @@ def geodesic_area_m2(geom_lonlat) -> float:
         return abs(_GEOD.polygon_area_perimeter(lon, lat)[0])
 
     return float(sum(ring(p.exterior) - sum(ring(h) for h in p.interiors) for p in polygon_parts(geom_lonlat)))
+
+
+def read_boundary(path) -> Polygon | MultiPolygon:
+    """The field boundary in the first layer of a vector file, as longitude/latitude: the union of its
+    polygons, in the layer's CRS taken to WGS 84. A missing or unreadable file, a layer without a CRS or
+    without polygons, or an invalid outline is a one-line :class:`DataError`."""
+    import pyogrio  # noqa: PLC0415 (GDAL only when a boundary is read)
+    import pyogrio.raw  # noqa: PLC0415
+
+    try:
+        meta, _fids, geoms, _fields = pyogrio.raw.read(str(path), read_geometry=True, columns=[])
+    except (pyogrio.errors.DataSourceError, pyogrio.errors.DataLayerError) as exc:
+        raise DataError(f"{path}: not a readable boundary file (GeoPackage, shapefile, GeoJSON): {exc}") from None
+    if not meta.get("crs"):
+        raise DataError(f"{path}: the boundary has no CRS: save it with one (e.g. EPSG:4326)")
+    shapes = [g for g in shapely.from_wkb(geoms) if g is not None and not g.is_empty] if geoms is not None else []
+    polygons = [g for g in shapes if isinstance(g, (Polygon, MultiPolygon))]
+    if not polygons or len(polygons) != len(shapes):
+        kinds = sorted({g.geom_type for g in shapes}) or ["no geometry"]
+        raise DataError(f"{path}: a boundary is a polygon layer, this one holds {', '.join(kinds)}")
+    outline = shapely.union_all(polygons)
+    check_polygon(outline, f"{path}: boundary")
+    return to_wgs84(outline, meta["crs"])

@@ -13,6 +13,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "prescription"))
 from prescription_helpers import origin_utm, write_map  # noqa: E402
 
 from subsoil.cli import main  # noqa: E402
+from subsoil.machine import load_machine  # noqa: E402
+from subsoil.prescription.follow import load_follower  # noqa: E402
 from subsoil.runlog import RunLogReader  # noqa: E402
 from subsoil.runlog.gnss import parse_fixes, place_cycles, utm_crs  # noqa: E402
 
@@ -48,28 +50,78 @@ def test_prescribe_writes_the_zones(capsys, rx):
                                                               "prescription.json"}
 
 
-def test_run_follows_the_prescription_on_the_twin(capsys, rx, tmp_path):
+def _prescription(capsys, rx) -> Path:
     tif, out = rx
     if not out.exists():
         assert main(["prescribe", str(tif), "--out", str(out)]) == 0
+        capsys.readouterr()  # the prescription's summary, not the run's
+    return out
+
+
+def _run(capsys, rx, log: Path, seconds: float = 20.0) -> dict:
+    assert main(["run", "--backend", "sim", "--fast", "--controller", "pidf", "--duration", f"{seconds:g}",
+                 "--speed", "1.5", "--seed", "5", "--prescription", str(_prescription(capsys, rx)), "--log", str(log),
+                 "--json"]) == 0
+    return json.loads(capsys.readouterr().out)["prescription"]
+
+
+def test_run_follows_the_prescription_on_the_twin(capsys, rx, tmp_path):
     log = tmp_path / "run.sqlite"
-    assert main(["run", "--backend", "sim", "--fast", "--controller", "pidf", "--duration", "20", "--speed", "1.5",
-                 "--seed", "5", "--prescription", str(out), "--log", str(log), "--json"]) == 0
-    s = json.loads(capsys.readouterr().out)["prescription"]
+    s = _run(capsys, rx, log)
     assert s["zones"] == 2 and s["depths_m"] == [0.08, 0.25] and s["fixes"] > 150
     with RunLogReader(log) as r:
-        cyc = r.cycles(["t_s", "setpoint_depth_m", "depth_measured_m"])
+        cyc = r.cycles(["t_s", "setpoint_depth_m", "depth_measured_m", "command_v", "term_p_v", "term_i_v",
+                        "term_d_v", "term_ff_v"])
         placed = place_cycles(cyc["t_s"], parse_fixes(r.nmea()))
     north = placed["northing_m"] - origin_utm()[1]
     sp = cyc["setpoint_depth_m"][placed["index"]]
     inside = (north > BAND[0] + 0.2) & (north < BAND[1] - 0.2)  # GNSS noise 2 cm, a cycle's travel 5 cm
     assert inside.sum() > 150 and np.all(sp[inside] == pytest.approx(0.25))
     ramp = (0.25 - 0.08) * 1.5 / 0.075  # m: the set point's ramp at half the hitch's 0.15 m/s
-    assert np.all(sp[north < BAND[0] - ramp - 0.3] == pytest.approx(0.08))
+    # and the shaped ramp's bend into it: the window's travel (the preset's acceleration limit)
+    follower = load_follower(_prescription(capsys, rx), machine=load_machine(), setpoint_m=0.15, rate_hz=30.0,
+                             settle_s=0.0, fixes_at_tine=True)
+    bend = 1.5 * (follower.window - 1) / 30.0
+    assert 0 < bend < ramp
+    assert np.all(sp[north < BAND[0] - ramp - bend - 0.3] == pytest.approx(0.08))
     assert np.all(np.abs(np.diff(cyc["setpoint_depth_m"])) <= 0.075 / 30 + 1e-12)
     # the tine follows: its measured depth within 2 cm of the set point over the zone's steady part
     steady = (north > BAND[0] + 1.5) & (north < BAND[1] - 0.2)
     assert np.all(np.abs(cyc["depth_measured_m"][placed["index"]][steady] - 0.25) < 0.02)
+    # the command is its terms, the set point's feed-forward among them, wherever it is within the limits
+    total = 5.0 + cyc["term_p_v"] + cyc["term_i_v"] + cyc["term_d_v"] + cyc["term_ff_v"]
+    within = (total > 0.0) & (total < 10.0)
+    assert within.mean() > 0.5
+    np.testing.assert_allclose(cyc["command_v"][within], total[within], atol=1e-9)
+    # the feed-forward holds the depth change from the first set point: 0.17 m / k_h in the zone
+    ff = cyc["term_ff_v"][placed["index"]]
+    assert np.all(ff[inside] == pytest.approx(-0.17 / load_machine().hitch.height_per_volt))
+
+
+def _ramp_lag(log: Path) -> float:
+    """Mean of the true depth behind the set point along its motion [m], over the cycles it ramps."""
+    with RunLogReader(log) as r:
+        c = r.cycles(["setpoint_depth_m", "depth_true_m"])
+    rate = np.gradient(c["setpoint_depth_m"])
+    moving = np.abs(rate) > 1e-9
+    assert moving.sum() > 100  # the ramps down into the zone and up out of it
+    return float(np.mean(((c["setpoint_depth_m"] - c["depth_true_m"]) * np.sign(rate))[moving]))
+
+
+def test_the_feed_forward_takes_the_lag_off_the_ramps(capsys, rx, tmp_path, monkeypatch):
+    with_ff = _ramp_lag(_run_log(capsys, rx, tmp_path / "ff.sqlite"))
+    import subsoil.commands.run as run_command
+
+    monkeypatch.setattr(run_command, "_feedforward", lambda *a: None)
+    without = _ramp_lag(_run_log(capsys, rx, tmp_path / "no-ff.sqlite"))
+    # the PIDF alone lags a ramp at 0.075 m/s by about rate / (ki k_h) = 11 mm (a type-1 loop)
+    assert 0.006 < without < 0.016
+    assert abs(with_ff) < 0.25 * without
+
+
+def _run_log(capsys, rx, log: Path) -> Path:
+    _run(capsys, rx, log)
+    return log
 
 
 def _err(capsys) -> str:

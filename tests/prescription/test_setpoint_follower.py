@@ -51,7 +51,7 @@ def drive(follower, seconds=30.0, heading=90.0):
             nmea = (format_gga(when, float(lat[0]), float(lon[0])),
                     format_rmc(when, float(lat[0]), float(lon[0]), speed_m_s=SPEED, course_deg=heading))
         xs.append(x)
-        sps.append(follower(Frame(t, SPEED, nmea)))
+        sps.append(follower(Frame(t, SPEED, nmea)).depth_m)
     return np.array(xs), np.array(sps)
 
 
@@ -87,7 +87,7 @@ def test_the_antenna_ahead_of_the_tine_delays_the_zone_by_its_distance():
 
 def test_before_the_first_fix_the_run_set_point_holds():
     f = follower(setpoint_m=0.17)
-    assert f(Frame(0.0, SPEED, ())) == 0.17 and f.fixes == 0
+    assert f(Frame(0.0, SPEED, ())).depth_m == 0.17 and f.fixes == 0
 
 
 def test_depth_at_takes_the_deepest_zone_and_off_zones_the_shallowest():
@@ -124,3 +124,60 @@ def test_a_prescription_in_another_crs_is_refused_at_the_first_fix():
                                settle_s=0.0), seconds=1.0)
     check_crs(z, CRS)  # the same CRS passes
     assert math.isclose(RATE, 0.075)
+
+
+ACCEL = 0.4  # m/s^2
+
+
+def test_the_shaped_ramp_never_accelerates_past_its_limit_and_is_at_depth_from_the_zones_edge():
+    f = follower(ramp_accel_m_s2=ACCEL)
+    x, sp = drive(f)
+    rate, accel = np.diff(sp) * HZ, np.diff(sp, 2) * HZ**2
+    assert np.max(np.abs(rate)) <= RATE + 1e-9 and np.max(np.abs(accel)) <= ACCEL + 1e-9
+    assert np.max(np.abs(accel)) > 0.4 * ACCEL  # it does bend (a linear ramp's corner is 0.075 * 30 = 2.25 m/s^2)
+    in_zone = (x >= ZONE[0]) & (x <= ZONE[1])
+    assert np.all(sp[in_zone] == DEEP)  # at depth over the whole zone, exactly: the zone's number
+    # the bend into the ramp starts the window's travel before the linear ramp would
+    bend = SPEED * (f.window - 1) / HZ
+    assert f.window == math.ceil(2 * RATE / (ACCEL / HZ))
+    first_down = x[np.argmax(sp > IDLE + 1e-9)]
+    assert first_down == pytest.approx(ZONE[0] - (DEEP - IDLE) * SPEED / RATE - bend, abs=2 * SPEED / HZ)
+    last_deep = x[np.flatnonzero(sp == DEEP)[-1]]
+    assert last_deep == pytest.approx(ZONE[1], abs=2 * SPEED / HZ)  # up only after the zone's end
+
+
+def test_the_motion_is_the_set_points_own_rate_and_acceleration():
+    f = follower(ramp_accel_m_s2=ACCEL)
+    start = dt.datetime(2026, 5, 1, 10, tzinfo=dt.timezone.utc)
+    motions = []
+    for k in range(int(20 * HZ)):
+        t = k / HZ
+        nmea = ()
+        if k % int(HZ / GNSS_HZ) == 0:
+            lat, lon = from_utm(np.array([E0 + SPEED * t]), np.array([N0]), CRS)
+            when = start + dt.timedelta(seconds=t)
+            nmea = (format_gga(when, float(lat[0]), float(lon[0])),
+                    format_rmc(when, float(lat[0]), float(lon[0]), speed_m_s=SPEED, course_deg=90.0))
+        motions.append(f(Frame(t, SPEED, nmea)))
+    d = np.array([m.depth_m for m in motions])
+    r = np.array([m.rate_m_s for m in motions])
+    a = np.array([m.accel_m_s2 for m in motions])
+    np.testing.assert_allclose(r[1:], np.diff(d) * HZ, atol=1e-12)
+    np.testing.assert_allclose(a[2:], np.diff(d, 2) * HZ**2, atol=1e-9)
+    assert r.max() == pytest.approx(RATE) and r[0] == 0.0 and a[0] == 0.0
+
+
+def test_a_zone_shorter_than_the_window_still_keeps_the_acceleration_limit():
+    short = ZoneSet(((box(E0 - 10, N0 - 10, E0 + 60, N0 + 10), IDLE), (box(E0 + 20, N0 - 10, E0 + 20.3, N0 + 10), DEEP)),
+                    CRS, "test")
+    f = SetpointFollower(short, ramp_rate_m_s=RATE, setpoint_m=0.15, antenna_to_tine_m=0.0, rate_hz=HZ, settle_s=0.0,
+                         ramp_accel_m_s2=ACCEL)
+    x, sp = drive(f)
+    assert np.max(np.abs(np.diff(sp, 2))) * HZ**2 <= ACCEL + 1e-9
+    # a reversal at the top: down, then up at once (1 cm in from the ends: the fixes' rounding)
+    assert np.all(sp[(x >= E0 + 20.01) & (x <= E0 + 20.29)] == DEEP)
+
+
+def test_a_non_positive_acceleration_limit_is_refused():
+    with pytest.raises(DataError, match=r"^the set point's acceleration limit must be > 0 m/s\^2, got 0$"):
+        follower(ramp_accel_m_s2=0)

@@ -26,7 +26,7 @@ def _row(k: int) -> dict:
                 depth_true_m=0.149 + k * 1e-6, lvdt_v=4.0 + 0.01 * k, ultrasonic_m=0.45, command_v=5.0 + 0.1 * k,
                 hitch_status_pct=50.0, draught_n=2500.0 + k, moisture_pct=15.0, speed_m_s=0.5, saturated=0,
                 fault=None, frame_pitch_rad=1e-3 * math.cos(k), frame_heave_m=-2e-3 * k, command_saturated=k % 2,
-                term_p_v=0.01 * k, term_i_v=-0.02 * math.sin(k), term_d_v=1e-3 * k * k)
+                term_p_v=0.01 * k, term_i_v=-0.02 * math.sin(k), term_d_v=1e-3 * k * k, term_ff_v=-0.3 * math.cos(k))
 
 
 def test_round_trip_preserves_every_value(tmp_path):

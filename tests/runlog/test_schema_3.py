@@ -20,7 +20,7 @@ from subsoil.cli import main  # noqa: E402
 from subsoil.runlog import CYCLE_COLUMNS, SCHEMA_VERSION, RunLogReader  # noqa: E402
 from subsoil.runlog.schema import TERM_COLUMNS  # noqa: E402
 
-ADDED_IN_3 = ("command_saturated", "term_p_v", "term_i_v", "term_d_v")
+ADDED_IN_3 = ("command_saturated", "term_p_v", "term_i_v", "term_d_v", "term_ff_v")
 
 
 def as_version_2_log(path) -> None:

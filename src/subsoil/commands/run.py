@@ -244,7 +244,8 @@ def _run(args, stack: contextlib.ExitStack) -> int:
                        clock=clock or time.monotonic, sleep=clock.sleep if clock else time.sleep,
                        busy_wait_s=0.0 if clock else rt.loop.busy_wait,
                        on_cycle=on_cycle, gc_slack_s=0.0 if clock else rt.loop.gc_slack,
-                       gc_full_every=rt.loop.gc_full_every, setpoint_of=follower)
+                       gc_full_every=rt.loop.gc_full_every, setpoint_of=follower,
+                       feedforward=_feedforward(follower, controller, machine))
     if display is not None or page_wanted:  # operator override: keyboard next to the live view, and the page
         from ..hardware.operator import HELP, OperatorKeys  # noqa: PLC0415
 
@@ -328,6 +329,16 @@ def _open_page(args, rate: float, controller, keys, controller_json: dict | None
         return None
     progress(args, f"subsoil run: operator page at {page.url}")
     return page
+
+
+def _feedforward(follower, controller, machine):
+    """The prescription's set-point feed-forward (the identified hitch's inverse) for a controller that takes
+    one (a PID); None without a prescription."""
+    if follower is None or not getattr(controller, "accepts_feedforward", False):
+        return None
+    from ..controllers.feedforward import SetpointFeedForward  # noqa: PLC0415
+
+    return SetpointFeedForward.of_hitch(machine.hitch)
 
 
 def _follower(args, built, machine, rt, rate: float):

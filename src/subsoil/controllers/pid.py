@@ -38,6 +38,11 @@ Behaviour at the edges (each one tested):
   leaves its state untouched and latches ``fault`` for it until :meth:`PID.reset`.
 - ``dt`` must be positive and finite (``ValueError`` otherwise). If it differs from ``1/fs`` by more
   than ``dt_rtol`` the coefficients are recomputed from the continuous gains for that ``dt``.
+- A set-point feed-forward ``feedforward=`` (V, :mod:`subsoil.controllers.feedforward`) is added to
+  ``u`` before the limits, so the anti-windup sees the command that goes out: the clamp holds the
+  integrator when the sum is saturated, back-calculation pulls it back from the sum. In manual mode
+  the integrator tracks the manual command less the feed-forward. Without it (``None``) every
+  operation is the feedback law's alone, bit for bit.
 - Manual mode (:meth:`PID.set_manual`) outputs the given command and makes the integrator track it,
   so :meth:`PID.set_auto` continues from it without a jump (bumpless transfer). After ``reset()`` the
   state is at rest (``x[-1] = 0``), so a non-zero first error gives the derivative kick of ``C(z)``
@@ -198,6 +203,9 @@ class PID(ManualMode):
         Relative tolerance on ``dt`` against ``1/fs`` before the coefficients are recomputed.
     """
 
+    #: :meth:`step` takes a set-point feed-forward (``feedforward=``, V)
+    accepts_feedforward = True
+
     def __init__(self, gains: PIDGains, fs: float, *, v_min: float, v_max: float, v_nominal: float,
                  method: str = "tustin", derivative_on: str = "error", anti_windup: str = "clamp",
                  dt_rtol: float = 1e-6) -> None:
@@ -257,10 +265,11 @@ class PID(ManualMode):
             self.coefficients = pid_coefficients(self.gains, float(dt), self.method)
         return self.coefficients
 
-    def step(self, measurement, setpoint, dt: float, *, saturated=None) -> np.ndarray:
+    def step(self, measurement, setpoint, dt: float, *, saturated=None, feedforward=None) -> np.ndarray:
         """Advance by ``dt`` s with the measured depth and the set point (m); return the command (V).
 
         ``saturated`` (bool or array): the actuator reports it is at a limit; the integrator holds.
+        ``feedforward`` (V, scalar or array): the set point's feed-forward, added before the limits.
         """
         c = self._coeffs_for(dt)
         meas = np.asarray(measurement, float)
@@ -268,6 +277,7 @@ class PID(ManualMode):
         shape = np.broadcast_shapes(meas.shape, sp.shape)
         self._ensure(shape)
         meas, sp = np.broadcast_to(meas, shape), np.broadcast_to(sp, shape)
+        ff = None if feedforward is None else np.broadcast_to(np.asarray(feedforward, float), shape)
         with np.errstate(all="ignore"):
             e = meas - sp
             x = e if self.derivative_on == "error" else meas
@@ -279,17 +289,17 @@ class PID(ManualMode):
             if self._manual is not None:
                 u_man = np.broadcast_to(self._manual, shape) - self.v_nominal
                 # track: choose I so that q0 e + I + D equals the manual command
-                integ = np.clip(u_man - c.q0 * e - d, span_lo, span_hi)
+                integ = np.clip(_less(u_man - c.q0 * e - d, ff), span_lo, span_hi)
                 u = u_man
             else:
                 inc = c.qi * e
-                u_free = c.q0 * e + self.integrator + inc + d
+                u_free = _plus(c.q0 * e + self.integrator + inc + d, ff)
                 ext = np.zeros(shape, bool) if saturated is None else np.broadcast_to(np.asarray(saturated, bool), shape)
                 if self.anti_windup == "clamp":
                     # integrate unless the increment drives a saturated command further out
                     hold = ((u_free > span_hi) & (inc > 0)) | ((u_free < span_lo) & (inc < 0)) | ext
                     integ = np.where(hold, self.integrator, self.integrator + inc)
-                    u = c.q0 * e + integ + d
+                    u = _plus(c.q0 * e + integ + d, ff)
                 else:
                     u_sat = np.clip(u_free, span_lo, span_hi)
                     kt = min(float(dt) / self.tracking_time_s, 1.0)
@@ -299,6 +309,8 @@ class PID(ManualMode):
                 integ = np.clip(integ, span_lo, span_hi)
             v = np.clip(self.v_nominal + u, self.v_min, self.v_max)
             bad = ~(np.isfinite(meas) & np.isfinite(sp) & np.isfinite(u) & np.isfinite(d) & np.isfinite(integ))
+            if ff is not None:
+                bad = bad | ~np.isfinite(ff)
         v = np.where(bad, self.last_command, v)
         self.integrator = np.where(bad, self.integrator, integ)
         self._d = np.where(bad, self._d, d)
@@ -309,9 +321,21 @@ class PID(ManualMode):
         with np.errstate(all="ignore"):  # a huge reading is a fault above, not a warning here
             p_term = np.where(bad, np.nan, c.q0 * e)
         self._terms = {"p": p_term, "i": self.integrator.copy(), "d": self._d.copy()}
+        if ff is not None:
+            self._terms["ff"] = np.where(bad, np.nan, ff)
         return v.copy()
 
     def components(self) -> dict[str, np.ndarray]:
-        """``p``, ``i``, ``d`` of the last command (V, before clipping; their sum plus ``v_nominal`` is the
-        command within the limits); ``{}`` before the first step."""
+        """``p``, ``i``, ``d`` of the last command, and ``ff`` when it had a feed-forward (V, before
+        clipping; their sum plus ``v_nominal`` is the command within the limits); ``{}`` before the first
+        step."""
         return dict(self._terms)
+
+
+def _plus(u: np.ndarray, ff: np.ndarray | None) -> np.ndarray:
+    # without a feed-forward nothing is added, not even 0.0: the feedback law's command bit for bit
+    return u if ff is None else u + ff
+
+
+def _less(u: np.ndarray, ff: np.ndarray | None) -> np.ndarray:
+    return u if ff is None else u - ff

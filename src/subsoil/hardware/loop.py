@@ -18,6 +18,12 @@ command at its own limits ``v_min``/``v_max`` this cycle. A controller that bang
 10 V leaves the first at 0 while the hitch never reaches a stop; the supervisor is told the second
 with every command (its command watch makes a fault of a command pinned at a limit or limit-cycling).
 The controller's named terms (``components``: a PID's P, I, D) of each command in auto are logged too.
+
+A set-point provider (``setpoint_of``) may plan the set point's motion (a
+:class:`~subsoil.controllers.feedforward.SetpointMotion`: depth, rate, acceleration); with a ``feedforward``
+the loop turns it into the command that moves the hitch so (two-degree-of-freedom control) and hands it
+to the controller as ``feedforward=``, so the controller's anti-windup sees it and its ``ff`` term is
+logged. Without a provider or a feed-forward the controller is called as it always was.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..controllers.feedforward import SetpointMotion
 from ..controllers.safety import SafetySupervisor, Verdict
 from ..runlog.schema import TERM_COLUMNS
 from .backend import Backend, SensorFrame
@@ -162,8 +169,13 @@ class ControlLoop:
     on_cycle : callable, optional
         Called with each :class:`CycleRecord` (live display); keep it short.
     setpoint_of : callable, optional
-        Called with each cycle's frame before the controller; returns that cycle's depth set point (m)
-        (a prescription followed by position: :class:`subsoil.prescription.follow.SetpointFollower`).
+        Called with each cycle's frame before the controller; returns that cycle's depth set point (m),
+        or a :class:`~subsoil.controllers.feedforward.SetpointMotion` with its planned rate (a prescription
+        followed by position: :class:`subsoil.prescription.follow.SetpointFollower`).
+    feedforward : callable, optional
+        :class:`~subsoil.controllers.feedforward.SetpointFeedForward`: the command (V) of a planned
+        set-point motion, passed to the controller (one with ``accepts_feedforward``) each cycle the
+        provider plans one.
     gc_slack_s, gc_full_every : float, int
         With ``gc_slack_s > 0`` Python's automatic garbage collection is off during the run (a
         collection pass at an arbitrary allocation can stall a cycle by tens of ms); instead the
@@ -176,16 +188,20 @@ class ControlLoop:
                  *, rate_hz: float, setpoint_m: float, log=None, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep, busy_wait_s: float = 0.0,
                  on_cycle: Callable[[CycleRecord], None] | None = None, gc_slack_s: float = 0.0,
-                 gc_full_every: int = 300, setpoint_of: Callable[[SensorFrame], float] | None = None) -> None:
+                 gc_full_every: int = 300,
+                 setpoint_of: Callable[[SensorFrame], float | SetpointMotion] | None = None,
+                 feedforward: Callable[[SetpointMotion], float] | None = None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate must be a positive number of Hz, got {rate_hz!r}")
+        if feedforward is not None and not getattr(controller, "accepts_feedforward", False):
+            raise ValueError(f"{type(controller).__name__} takes no set-point feed-forward")
         self.backend, self.controller, self.conversion = backend, controller, conversion
         self.supervisor, self.log = supervisor, log
         self.period_s = 1.0 / rate_hz
         self.setpoint_m = float(setpoint_m)
         self.clock, self.sleep, self.busy_wait_s = clock, sleep, float(busy_wait_s)
         self.on_cycle = on_cycle
-        self.setpoint_of = setpoint_of
+        self.setpoint_of, self.feedforward = setpoint_of, feedforward
         self.gc_slack_s, self.gc_full_every = float(gc_slack_s), max(int(gc_full_every), 1)
         self._stop = threading.Event()
         self._was_auto = True
@@ -220,13 +236,19 @@ class ControlLoop:
     def cycle(self, k: int) -> CycleRecord:
         """Run cycle ``k`` now: read, convert, check, control, write, log."""
         frame = self.backend.read()
+        motion = None
         if self.setpoint_of is not None:  # a prescription: the set point by position, asked each cycle
-            self.setpoint_m = float(self.setpoint_of(frame))
+            sp = self.setpoint_of(frame)
+            if isinstance(sp, SetpointMotion):
+                motion, sp = sp, sp.depth_m
+            self.setpoint_m = float(sp)
         depth = self.conversion.depth_from_volts(frame.lvdt_v)
         verdict = self.supervisor.check(frame, depth)
         auto = verdict.mode == "auto"
         self._controller_mode(auto, verdict.command_v)
         kw = {"saturated": bool(frame.saturated)}
+        if motion is not None and self.feedforward is not None:  # in every mode: manual tracks it too
+            kw["feedforward"] = float(self.feedforward(motion))
         side, terms = None, None
         if auto:
             c = self.controller

@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import math
 from array import array
+from collections import deque
 
 import numpy as np
 
+from ..controllers.feedforward import SetpointMotion
 from ..errors import DataError
 from .outputs import ZoneSet
 
@@ -59,6 +61,8 @@ class SetpointFollower:
         The prescription (:func:`~subsoil.prescription.outputs.read_prescription`).
     ramp_rate_m_s : float
         Fastest change of the set point [m/s].
+    ramp_accel_m_s2 : float
+        Largest acceleration of the set point [m/s^2] (``inf``: the ramp's rate changes at once).
     setpoint_m : float
         The run's set point, held until the first fix [m].
     antenna_to_tine_m : float
@@ -70,7 +74,7 @@ class SetpointFollower:
     """
 
     def __init__(self, zones: ZoneSet, *, ramp_rate_m_s: float, setpoint_m: float, antenna_to_tine_m: float,
-                 rate_hz: float, settle_s: float) -> None:
+                 rate_hz: float, settle_s: float, ramp_accel_m_s2: float = math.inf) -> None:
         import shapely  # noqa: PLC0415
 
         if not zones.zones:
@@ -84,6 +88,14 @@ class SetpointFollower:
         self.outside_m = float(self._depths.min())
         self._span = float(self._depths.max() - self.outside_m)
         self.setpoint_m = float(setpoint_m)
+        self.accel_limit = float(ramp_accel_m_s2)
+        if not self.accel_limit > 0:
+            raise DataError(f"the set point's acceleration limit must be > 0 m/s^2, got {ramp_accel_m_s2!r}")
+        # the shaping window: N cycles of the rate-limited plan averaged (module docstring)
+        self.window = max(1, math.ceil(2.0 * self.rate / (self.accel_limit * self.period) - 1e-9))
+        self._plan: deque[float] = deque(maxlen=self.window)
+        self._rate = 0.0
+        self.motion = SetpointMotion(self.setpoint_m)
         self._fwd = None  # WGS 84 -> the prescription's CRS, made at the first fix
         self._fix = None  # (t_s, easting, northing) of the tine at the last fix
         self._course = None  # unit vector (east, north)
@@ -103,16 +115,17 @@ class SetpointFollower:
             out = np.where(shapely.contains_xy(g, x, y), np.maximum(out, d), out)
         return out
 
-    def target(self, x: float, y: float, course: tuple[float, float], speed_m_s: float) -> float:
-        """The ramp-aware target depth at the tine's ``(x, y)`` heading ``course`` at ``speed_m_s``."""
+    def target(self, x: float, y: float, course: tuple[float, float], speed_m_s: float, hold_m: float = 0.0) -> float:
+        """The ramp-aware target depth at the tine's ``(x, y)`` heading ``course`` at ``speed_m_s``: the
+        deepest depth over the next ``hold_m`` [m], and beyond it the ramp's cone."""
         if not (speed_m_s > 0 and self._span > 0):
             return float(self.depth_at(np.array([x]), np.array([y]))[0])
-        reach = self._span * speed_m_s / self.rate  # ramp length of the largest step
+        reach = self._span * speed_m_s / self.rate + hold_m  # ramp length of the largest step
         step = max(speed_m_s * self.period, reach / 1000)
         s = np.arange(0.0, reach + step, step)
         d = self.depth_at(x + s * course[0], y + s * course[1])
         # one sample of margin: the zone's edge lies up to a sample beyond the first one inside it
-        return float(np.max(d - np.maximum(s - step, 0.0) * self.rate / speed_m_s))
+        return float(np.max(d - np.maximum(s - hold_m - step, 0.0) * self.rate / speed_m_s))
 
     # --- position -----------------------------------------------------------------------------
     def _read_fixes(self, frame) -> None:
@@ -162,20 +175,32 @@ class SetpointFollower:
         return self._fix[1] + ahead * c[0], self._fix[2] + ahead * c[1]
 
     # --- the loop's call ----------------------------------------------------------------------
-    def __call__(self, frame) -> float:
-        """The set point [m] for this cycle's ``frame``."""
+    def __call__(self, frame) -> SetpointMotion:
+        """The set point for this cycle's ``frame``, with its rate and acceleration (backward differences
+        over the cycle: the plan's own, not the tine's)."""
         self._read_fixes(frame)
         speed = float(frame.speed_m_s) if math.isfinite(frame.speed_m_s) else 0.0
         pos = self.tine_position(frame.t_s, speed)
         if pos is None:
-            return self.setpoint_m
-        goal = self.target(pos[0], pos[1], self._course or (0.0, 0.0), speed)
+            return self.motion
+        # the plan is for the tine (N - 1) cycles on: the window averages it over the travel until then
+        hold = speed * (self.window - 1) * self.period
+        goal = self.target(pos[0], pos[1], self._course or (0.0, 0.0), speed, hold)
         if not self._started:  # the tine goes in at the prescribed depth: no ramp from the run's set point
+            self._plan.extend([goal] * self.window)
             self.setpoint_m, self._started = goal, True
-        else:
-            step = self.rate * self.period
-            self.setpoint_m = min(max(goal, self.setpoint_m - step), self.setpoint_m + step)
-        return self.setpoint_m
+            self.motion = SetpointMotion(goal)
+            return self.motion
+        step = self.rate * self.period
+        last = self._plan[-1]
+        self._plan.append(min(max(goal, last - step), last + step))
+        lo, hi = min(self._plan), max(self._plan)
+        # a held plan is the zone's depth exactly (a mean of equal numbers need not be)
+        sp = lo if lo == hi else math.fsum(self._plan) / self.window
+        rate = (sp - self.setpoint_m) / self.period
+        self.motion = SetpointMotion(sp, rate, (rate - self._rate) / self.period)
+        self.setpoint_m, self._rate = sp, rate
+        return self.motion
 
     # --- how well the tine followed -----------------------------------------------------------
     def record(self, rec) -> None:
@@ -224,4 +249,4 @@ def load_follower(path, *, machine, setpoint_m: float, rate_hz: float, settle_s:
     ramp = s.smoothing.ramp_fraction * machine.hitch.max_tool_speed
     return SetpointFollower(read_prescription(path), ramp_rate_m_s=ramp, setpoint_m=setpoint_m,
                             antenna_to_tine_m=0.0 if fixes_at_tine else s.follow.antenna_to_tine,
-                            rate_hz=rate_hz, settle_s=settle_s)
+                            rate_hz=rate_hz, settle_s=settle_s, ramp_accel_m_s2=s.follow.ramp_acceleration)

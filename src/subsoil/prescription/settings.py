@@ -96,6 +96,7 @@ class FollowParams:
     """Section ``[follow]``: following a prescription in ``subsoil run``."""
 
     antenna_to_tine: float = param("m", doc="GNSS antenna ahead of the tine along the heading")
+    ramp_acceleration: float = param("m/s^2", gt=0, doc="largest acceleration of the set point on a ramp")
 
 
 @dataclass(frozen=True)

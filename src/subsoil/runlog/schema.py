@@ -28,7 +28,8 @@ __all__ = ["FORMAT", "SCHEMA_VERSION", "MODES", "CYCLE_COLUMNS", "CYCLE_TEXT", "
 
 FORMAT = "subsoil-runlog"
 #: 2: frame_pitch_rad, frame_heave_m (a frame IMU); 3: command_saturated and the PID terms term_p_v, term_i_v,
-#: term_d_v. A log of an older version reads the columns added since as NULL.
+#: term_d_v, and term_ff_v (a set-point feed-forward) added within it. A log of an older version, or of 3
+#: without term_ff_v, reads the columns added since as NULL.
 SCHEMA_VERSION = 3
 
 #: Operating modes a cycle can be in.
@@ -61,10 +62,12 @@ CYCLE_COLUMNS: dict[str, str] = {
     "term_p_v": "REAL",
     "term_i_v": "REAL",
     "term_d_v": "REAL",
+    # the command's set-point feed-forward (V; a prescription followed with a PID), NULL without one
+    "term_ff_v": "REAL",
 }
 
 #: Cycle column of each named term of :meth:`subsoil.controllers.base.Controller.components`.
-TERM_COLUMNS = {"p": "term_p_v", "i": "term_i_v", "d": "term_d_v"}
+TERM_COLUMNS = {"p": "term_p_v", "i": "term_i_v", "d": "term_d_v", "ff": "term_ff_v"}
 
 #: Columns holding text rather than numbers.
 CYCLE_TEXT = ("mode", "fault")

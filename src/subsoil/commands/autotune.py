@@ -137,7 +137,7 @@ def run(args) -> int:
 
     from ..sim.trials import fresh_seed  # noqa: PLC0415
 
-    seed = fresh_seed() if args.seed is None else args.seed
+    seed = fresh_seed(args.seed)
     ident = _identify(args, machine, seed)
     if not ident.fit.stable:
         raise SpecError("the identified model has unstable poles; check the experiment (see subsoil identify)")

@@ -62,7 +62,7 @@ def run(args) -> int:
     if out_path:
         _check_out(Path(out_path))  # before the fit, which takes minutes
     machine, field = load_machine(args.preset), load_field(trial.field)
-    seed = fresh_seed() if args.seed is None else args.seed
+    seed = fresh_seed(args.seed)
     progress(args, f"calibrating {trial.field} on {', '.join(trial.calibration_targets())} (seed {seed})")
     fit = calibrate_surface(machine, field, trial, runs=args.runs, seed=seed,
                             max_evaluations=args.max_evaluations, progress=lambda m: progress(args, m))

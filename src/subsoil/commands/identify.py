@@ -115,7 +115,7 @@ def run(args) -> int:
         from ..sim.trials import fresh_seed  # noqa: PLC0415
 
         machine = load_machine(args.preset)
-        seed = fresh_seed() if args.seed is None else args.seed
+        seed = fresh_seed(args.seed)
         progress(args, f"identify: designing the multisine and running the twin experiment (seed {seed})")
         exp = twin_experiment(machine, settings, args.periods, seed)
         if args.save_data:

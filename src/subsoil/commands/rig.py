@@ -80,7 +80,7 @@ def run(args) -> int:
     info_path = Path(args.info) if args.info else None
     if info_path is not None and info_path.is_dir():
         raise ConfigError(f"--info {info_path}: is a directory, expected a JSON file name")
-    seed = fresh_seed() if args.seed is None else args.seed
+    seed = fresh_seed(args.seed)
     duration = args.duration or DEFAULT_RIG_DURATION_S
     with contextlib.ExitStack() as stack:
         if args.dir:

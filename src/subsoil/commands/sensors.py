@@ -66,7 +66,7 @@ def run(args) -> int:
     from ..sim.rng import generator  # noqa: PLC0415
     from ..sim.trials import fresh_seed  # noqa: PLC0415
 
-    seed = fresh_seed() if args.seed is None else args.seed
+    seed = fresh_seed(args.seed)
     rng = generator("sensor comparison", seed)
     results = []
     for name, field in fields:

@@ -106,7 +106,7 @@ def run(args) -> int:
     s = load_survey_settings(args.survey_preset)
     from ..sim.trials import fresh_seed  # noqa: PLC0415
 
-    seed = fresh_seed() if args.seed is None else args.seed
+    seed = fresh_seed(args.seed)
     sv = s.survey
     check_at_least("--lines", args.lines, 1)
     check_positive("--spacing", args.spacing, "m")

@@ -224,7 +224,7 @@ def _build_sim(options: RunOptions, ctx: RunContext) -> BuiltBackend:
     ctrl, rate = _controller_and_rate(options, ctx)
     setpoint, duration = _setpoint(options, ctx), _duration(options)
     speed = options.speed or rt.sim.speed
-    seed = fresh_seed() if options.seed is None else options.seed
+    seed = fresh_seed(options.seed)
     field_name = options.field or default_preset("field")
     fld = load_field(field_name)
     length = pass_length_m(speed, duration, rate)

@@ -78,7 +78,7 @@ def run_demo(out: str | Path, *, preset: str = DEFAULT_MACHINE, runs: int | None
     started = time.monotonic()
     out = Path(out)
     (out / "controllers").mkdir(parents=True, exist_ok=True)
-    seed = fresh_seed() if seed is None else seed
+    seed = fresh_seed(seed)
     settings = load_sim_settings()
     runs = settings.runs if runs is None else runs
     run = _Run(out, preset, load_machine(preset), settings, runs, seed, progress, {"seed": seed, "runs": runs})

@@ -31,9 +31,10 @@ __all__ = ["TrialResult", "EstimatorFeed", "run_trial", "run_trials", "fresh_see
 
 
 
-def fresh_seed() -> int:
-    """A seed from the operating system's entropy (printed by commands so a run can be repeated)."""
-    return int(np.random.SeedSequence().entropy % (2**32))
+def fresh_seed(seed: int | None = None) -> int:
+    """``seed`` when one is given, else a seed from the operating system's entropy (printed by commands
+    so a run can be repeated)."""
+    return int(np.random.SeedSequence().entropy % (2**32)) if seed is None else seed
 
 
 @dataclass(frozen=True)
@@ -117,7 +118,7 @@ def run_trials(machine: Machine, field: FieldParams, controllers: dict[str, Cont
     """
     settings = settings or load_sim_settings()
     runs = settings.runs if runs is None else runs
-    seed = fresh_seed() if seed is None else seed
+    seed = fresh_seed(seed)
     labels = list(controllers)
     bank = ControllerBank([controllers[k] for k in labels], runs, machine.hitch.v_nominal, settings.control_rate)
     # Fresh copies of the same per-field streams for every controller: identical fields and noise.

@@ -40,7 +40,8 @@ def test_compare_json(compared):
     assert rc == 0
     assert set(obj["rmse"]) >= {"depth_ignored", "depth_corrected", "controlled"}
     assert all(isinstance(obj["rmse"][k], float) and obj["rmse"][k] > 0 for k in ("depth_ignored", "depth_corrected",
-                                                                                 "controlled", "noise_free"))
+                                                                                 "controlled", "lqg_smoothed",
+                                                                                 "noise_free"))
     # one tiny field proves nothing about the ordering (tests/compaction/test_study.py does, over 10);
     # here the numbers must be map errors of the right size: below the field's own spread plus zones
     assert all(obj["rmse"][k] < 0.5 for k in obj["rmse"])
@@ -50,13 +51,13 @@ def test_compare_json(compared):
     dep = obj["depth_error_rms_m"]
     assert obj["units"]["depth_error_rms_m"] == "m"
     assert dep["depth_ignored"] > 3 * dep["depth_corrected"]
-    assert all(0.001 < dep[k] < 0.02 for k in ("depth_corrected", "controlled"))
+    assert all(0.001 < dep[k] < 0.02 for k in ("depth_corrected", "controlled", "lqg_smoothed"))
     assert obj["depth_error_rms_per_field_m"][0] == dep
     assert obj["controller"] == "pidf" and obj["illustrative"] is True
     assert obj["points"]["controlled"] > 200
     with open(obj["outputs"]["compare_png"], "rb") as fh:
         assert fh.read(4) == b"\x89PNG"
-    for case in ("depth_ignored", "depth_corrected", "controlled"):
+    for case in ("depth_ignored", "depth_corrected", "controlled", "lqg_smoothed"):
         for kind in ("gpkg", "geotiff", "png", "csv"):
             assert (out / case).exists() and obj["outputs"][case][kind].startswith(str(out))
 
@@ -73,6 +74,24 @@ def test_survey_log_is_a_run_log(compared):
     assert nmea[0][1].startswith("$GNGGA") and nmea[1][1].startswith("$GNRMC")
     assert {"line", "depth_check"} <= kinds
     assert set(cyc["mode"]) == {"auto"}
+
+
+def test_compare_has_case_d_beside_the_others(compared):
+    """(d): the lines driven under the LQG (its own run log) and mapped at the smoothed depth, a row of
+    the table between (c) and the noise-free map."""
+    from subsoil.commands.survey import _text
+
+    _rc, obj, _out = compared
+    with RunLogReader(obj["outputs"]["log_lqg"]) as log:
+        assert log.meta["controller"]["type"] == "lqg"
+        assert set(log.cycles(["mode"])["mode"]) == {"auto"}
+    rows = [line.split()[0] for line in _text(obj).splitlines()[3:8]]
+    assert rows == ["depth_ignored", "depth_corrected", "controlled", "lqg_smoothed", "noise_free"]
+    row = next(line for line in _text(obj).splitlines() if line.startswith("lqg_smoothed"))
+    rmse, points, depth_mm = row.split()[1:]
+    assert float(rmse) == pytest.approx(obj["rmse"]["lqg_smoothed"], abs=5e-5)
+    assert int(points) == obj["points"]["lqg_smoothed"]
+    assert float(depth_mm) == pytest.approx(1000 * obj["depth_error_rms_m"]["lqg_smoothed"], abs=0.05)
 
 
 @pytest.mark.parametrize("argv, message", [

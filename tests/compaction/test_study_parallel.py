@@ -1,4 +1,5 @@
-"""A study's fields mapped in worker processes give the serial study's results bit for bit."""
+"""A study's fields mapped in worker processes give the serial study's results bit for bit, every
+case of the table included (the LQG's smoothed depth of case (d) too)."""
 
 import dataclasses
 import filecmp
@@ -21,7 +22,7 @@ def pidf_json():
 
 
 def test_fields_in_processes_equal_the_serial_study(mapping, pidf_json, tmp_path):
-    kw = dict(seed=31, fields=2, controller_json=pidf_json, resolution_m=2.0)
+    kw = dict(seed=31, fields=2, controller_json=pidf_json, resolution_m=2.0, cases=study.CASES)
     runs = {}
     for workers in (1, 2):
         runs[workers] = study.run_study(small_settings(lines=2), mapping, load_draught_model(),
@@ -30,13 +31,14 @@ def test_fields_in_processes_equal_the_serial_study(mapping, pidf_json, tmp_path
     serial, parallel = runs[1], runs[2]
     assert len(serial) == len(parallel) == 2
     assert len({r.rmse["controlled"] for r in serial}) == 2  # two different fields
+    assert all(r.rmse["lqg_smoothed"] is not None for r in serial)
     for a, b in zip(serial, parallel):
         assert a.rmse == b.rmse and a.points == b.points and a.depth_error_m == b.depth_error_m
         assert a.warnings == b.warnings and a.seed == b.seed
         assert {k: v.replace("/w1/", "/") for k, v in _flat(a.outputs).items()} == \
             {k: v.replace("/w2/", "/") for k, v in _flat(b.outputs).items()}
     for j in range(2):
-        for case in ("depth_ignored", "depth_corrected", "controlled"):
+        for case in ("depth_ignored", "depth_corrected", "controlled", "lqg_smoothed"):
             for name in ("samples.csv", "bulk_density.tif"):
                 one, two = (tmp_path / f"w{w}" / f"field-{j}" / case / name for w in (1, 2))
                 assert one.exists() and filecmp.cmp(one, two, shallow=False), (j, case, name)

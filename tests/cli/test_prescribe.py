@@ -69,6 +69,7 @@ def test_run_follows_the_prescription_on_the_twin(capsys, rx, tmp_path):
     log = tmp_path / "run.sqlite"
     s = _run(capsys, rx, log)
     assert s["zones"] == 2 and s["depths_m"] == [0.08, 0.25] and s["fixes"] > 150
+    assert s["feedforward"] is True and s["ramp_accel_m_s2"] == 0.4  # a PIDF takes the hitch's inverse
     with RunLogReader(log) as r:
         cyc = r.cycles(["t_s", "setpoint_depth_m", "depth_measured_m", "command_v", "term_p_v", "term_i_v",
                         "term_d_v", "term_ff_v"])
@@ -109,19 +110,16 @@ def _ramp_lag(log: Path) -> float:
 
 
 def test_the_feed_forward_takes_the_lag_off_the_ramps(capsys, rx, tmp_path, monkeypatch):
-    with_ff = _ramp_lag(_run_log(capsys, rx, tmp_path / "ff.sqlite"))
+    assert _run(capsys, rx, tmp_path / "ff.sqlite")["feedforward"] is True
+    with_ff = _ramp_lag(tmp_path / "ff.sqlite")
     import subsoil.commands.run as run_command
 
-    monkeypatch.setattr(run_command, "_feedforward", lambda *a: None)
-    without = _ramp_lag(_run_log(capsys, rx, tmp_path / "no-ff.sqlite"))
+    monkeypatch.setattr(run_command, "_feedforward", lambda *a: None)  # the same run, the PIDF alone
+    assert _run(capsys, rx, tmp_path / "no-ff.sqlite")["feedforward"] is False
+    without = _ramp_lag(tmp_path / "no-ff.sqlite")
     # the PIDF alone lags a ramp at 0.075 m/s by about rate / (ki k_h) = 11 mm (a type-1 loop)
     assert 0.006 < without < 0.016
     assert abs(with_ff) < 0.25 * without
-
-
-def _run_log(capsys, rx, log: Path) -> Path:
-    _run(capsys, rx, log)
-    return log
 
 
 def _err(capsys) -> str:

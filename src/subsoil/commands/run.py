@@ -291,7 +291,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
     # with a prescription the set point moves: its figures are the depth's error against it, not these
     summary["depth"] = _depth_figures(depths, setpoint, settle_s) if follower is None else None
     if follower is not None:
-        summary["prescription"] = follower.report()
+        summary["prescription"] = {**follower.report(), "feedforward": loop.feedforward is not None}
     emit(args, summary, _text(summary, args.backend, rate, log_path))
     return 130 if interrupted.is_set() else 0
 
@@ -393,7 +393,8 @@ def _text(summary: dict, backend: str, rate: float, log_path: str | None) -> str
         e = p["error_measured"]["all"]
         lines.append(f"  prescription {p['source']}: {p['zones']} zones at {', '.join(f'{d:g}' for d in p['depths_m'])} m; "
                      f"measured depth - set point: range {1e3 * e['range_m']:.1f} mm, sd {1e3 * e['std_m']:.1f} mm, "
-                     f"mean {1e3 * e['mean_m']:+.1f} mm")
+                     f"mean {1e3 * e['mean_m']:+.1f} mm; "
+                     + ("the hitch's inverse fed forward" if p["feedforward"] else "no feed-forward (the controller takes none)"))
     if "replay" in summary:
         r = summary["replay"]
         lines.append(f"  replay: {r['identical']} of {r['commands']} commands identical to the log "

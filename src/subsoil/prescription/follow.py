@@ -15,8 +15,40 @@ metres, so the target is the deepest prescribed depth ahead less what the ramp s
     target = max over s in [0, L] of ( depth(tine + s * heading) - s * r / v )
 
 with ``L`` the ramp length of the prescription's largest step (sampled every cycle's travel). The
-set point then follows the target at rate ``r`` both ways: down early enough to be at depth at a
+rate-limited *plan* follows the target at rate ``r`` both ways: down early enough to be at depth at a
 zone's start, up only after its end. Off every zone the target is the prescription's shallowest depth.
+
+Shaped ramp (an S-curve). A linear ramp's corners are steps of the set point's rate, which a hitch with
+poles at 1.4 and 3.7 rad/s cannot make; the feed-forward's acceleration term (below) would be an
+impulse there. The set point is therefore the plan averaged over its last ``N`` cycles (a moving average,
+i.e. the plan convolved with a box of ``N T`` seconds): its rate is ``(p[k] - p[k-N]) / (N T)``, within
+``r`` since the plan's is; its acceleration ``(p'[k] - p'[k-N]) / (N T)`` is within ``2 r / (N T)``
+(the bound is reached only when the plan turns from +r to -r, a zone shorter than the window; a single
+ramp bends at half of it), so ``N = ceil(2 r / (a T))`` keeps it within the limit ``a``. The average
+trails the plan by ``N - 1`` cycles, so the plan is made for the tine ``(N - 1) T`` seconds on: the
+target holds the deepest depth over the next ``hold = v (N - 1) T`` metres and ramps only beyond it::
+
+    target = max over s in [0, hold + L] of ( depth(tine + s * heading) - max(s - hold, 0) * r / v )
+
+Every plan sample in the window then covers the tine's position: the set point is at the zone's depth
+(exactly) from its edge to its end, the bend into a ramp starts ``hold`` metres before a linear ramp would,
+and the bend out of it ends at the edge. ``N = 1`` (no acceleration limit) is the linear ramp.
+
+Two-degree-of-freedom following. Each cycle's set point comes with its planned rate and acceleration
+(:class:`~subsoil.controllers.feedforward.SetpointMotion`, backward differences of the set point), which
+the loop turns into the command that moves the identified hitch along it (the inverse of ``GT(s)``,
+:mod:`subsoil.controllers.feedforward`) and adds inside the PID's anti-windup. Why the whole inverse and
+not a lead ``r / g_v`` alone, nor a PIDF with the derivative on the measurement: the PIDF on the
+position-type hitch is a type-1 loop, so a ramp is followed with the steady lag ``r / (ki k_h)`` (11 mm at
+0.075 m/s with the shipped PIDF; 10 mm measured on the twin), which a constant lead does not change (the
+integrator must still ramp, and only an error ramps it) and the derivative's placement does not either;
+the position term ``dz / k_h`` takes that ramp off the integrator. Measured on the twin's survey (one
+prescription, its 10 lines, median): robust range (1-99 %) of the true depth less the set point over all
+cycles 40.6 mm with the PIDF alone, 45.4 mm with its derivative on the measurement (the derivative on the
+error helped: it sees the ramp), 35.3 mm with the feed-forward, the same with the shaped ramp at 0.1-0.4
+m/s^2; measured depth less the set point while it is held 27.8, 27.6, 27.4 mm, and 26.9-27.0 mm with the
+shaped ramp. The shaped ramp's limit is the largest of those (0.4 m/s^2): no worse, and its bend starts
+least early (``hold`` 0.55 m at 1.5 m/s).
 
 A prescription whose CRS is not the run's (the UTM zone of the run's positions, as
 :mod:`subsoil.runlog.gnss` projects them) is refused, before the run for the sim backend and at the
@@ -220,7 +252,8 @@ class SetpointFollower:
         held still (inside a zone)."""
         steady = np.frombuffer(self._steady, np.int8).astype(bool)
         out = {"source": self.zones.source, "crs": _name(self.zones.crs), "zones": len(self._geoms),
-               "depths_m": sorted(set(self._depths.tolist())), "ramp_rate_m_s": self.rate, "fixes": self.fixes,
+               "depths_m": sorted(set(self._depths.tolist())), "ramp_rate_m_s": self.rate,
+               "ramp_accel_m_s2": self.accel_limit if math.isfinite(self.accel_limit) else None, "fixes": self.fixes,
                "after_s": self.settle_s}
         for name, buf in (("measured", self._err_measured), ("true", self._err_true)):
             e = np.frombuffer(buf, float)

@@ -214,6 +214,13 @@ def realise_soil_line(soil: SoilParams, x0_m: float, dx_m: float, n: int, *, rng
     return out[0], np.maximum(out[1], 0.0)
 
 
+@lru_cache(maxsize=8)
+def _line_models(soil: SoilParams) -> tuple[tuple[gs.CovModel, float], ...]:
+    """The line covariance models and means of bulk density and moisture (building a GSTools model
+    costs about what drawing the lines of a few fields does; the draws only read them)."""
+    return tuple(_field(soil, which, 1) for which in ("rho", "w"))
+
+
 def realise_soil_lines(soil: SoilParams, x0_m: float, dx_m: float, n: int, generators: list[np.random.Generator]
                        ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`realise_soil_line` for one line per generator, (batch, n) each: the same numbers, with the
@@ -222,7 +229,7 @@ def realise_soil_lines(soil: SoilParams, x0_m: float, dx_m: float, n: int, gener
     if not (math.isfinite(x0_m) and math.isfinite(dx_m) and dx_m > 0 and int(n) >= 1) or not gens:
         raise DataError("realise_soil_lines: need a finite start, a spacing > 0, at least one point and one generator")
     n = int(n)
-    models = [_field(soil, which, 1) for which in ("rho", "w")]
+    models = _line_models(soil)
     out = [np.empty((len(gens), n)) for _ in models]
     if soil.covariance == "exponential":  # per generator its rho normals, then its moisture normals
         e = np.empty((len(models), len(gens), n))

@@ -159,6 +159,8 @@ def synthesise_profiles(
         phase_own = src.rows("uniform", 0.0, 2.0 * np.pi, shape=(n_k.size,))[:, band]
     # a block of fields at a time keeps the spectra's temporaries small (the rows are independent)
     raw = np.empty((min(batch, _SYNTH_BLOCK), 2, n_k.size))
+    # a few fields' transforms do not repay a second worker
+    workers = _WORKERS if batch >= _FIELDS_PER_THREAD else 1
     # the spectra up to the band's top line (irfft pads the lines above with zeros)
     spectra = np.zeros((2, min(batch, _SYNTH_BLOCK), band.stop), complex)
     for r0 in range(0, batch, _SYNTH_BLOCK):
@@ -181,8 +183,8 @@ def synthesise_profiles(
             setattr(x_tine[:, band], part, tine_part)
             setattr(x_tyre[:, band], part, c * tine_part + own * (scale * fn(p_own)))
         # (the buffers' lines outside the band stay zero from block to block)
-        tine[rows] = fft.irfft(x_tine, n=n_syn, axis=1, workers=_WORKERS)[:, :n_points]
-        tyre[rows] = fft.irfft(x_tyre, n=n_syn, axis=1, workers=_WORKERS)[:, :n_points]
+        tine[rows] = fft.irfft(x_tine, n=n_syn, axis=1, workers=workers)[:, :n_points]
+        tyre[rows] = fft.irfft(x_tyre, n=n_syn, axis=1, workers=workers)[:, :n_points]
     return tine, tyre
 
 
@@ -303,20 +305,20 @@ def _stubble(p: StubbleParams, x: np.ndarray, batch: int, src) -> np.ndarray:
 def _paint_patches(layer: np.ndarray, i0: np.ndarray, i1: np.ndarray, thick: np.ndarray) -> None:
     """``layer[b, i0:i1] = max(layer[b, i0:i1], thick)`` for every patch (b, k) of (batch, k) arrays.
 
-    The patches of a row are disjoint and in order (an alternating renewal process), so each sample
-    lies in at most one: the patch whose start is the last at or before it, if it has not ended. One
-    search over the whole batch (row offsets keep the rows apart); samples outside every patch take
-    max(layer, 0) = layer (the layer is never negative).
+    The patches of a row are disjoint and in order (an alternating renewal process), so the row is
+    a sequence of gaps and patches whose bounds ``0 <= i0[0] <= i1[0] <= i0[1] <= ... <= n`` never go
+    back: the cover is each segment's value (0 in a gap, the patch's thickness in a patch) repeated over
+    its length, for the whole batch in one call; samples outside every patch take max(layer, 0) =
+    layer (the layer is never negative).
     """
     batch, n = layer.shape
-    offsets = (n * np.arange(batch))[:, None]
-    starts, ends = (i0 + offsets).ravel(), (i1 + offsets).ravel()
-    flat = np.arange(batch * n)
-    # the last start at or before each sample: how many starts lie at or before it, less one (what
-    # searchsorted(starts, flat, "right") - 1 gives, the starts being in order), by counting
-    k = np.cumsum(np.bincount(starts, minlength=batch * n + 1)[:batch * n]) - 1
-    inside = (k >= 0) & (flat < ends[np.maximum(k, 0)])
-    cover = np.where(inside, thick.ravel()[np.maximum(k, 0)], 0.0)
+    m = i0.shape[1]
+    bounds = np.empty((batch, 2 * m + 2), np.intp)
+    bounds[:, 0], bounds[:, -1] = 0, n
+    bounds[:, 1:-1:2], bounds[:, 2:-1:2] = i0, i1
+    values = np.zeros((batch, 2 * m + 1))
+    values[:, 1::2] = thick
+    cover = np.repeat(values.ravel(), np.diff(bounds, axis=1).ravel())
     np.maximum(layer, cover.reshape(batch, n), out=layer)
 
 

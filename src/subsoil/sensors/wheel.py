@@ -120,6 +120,10 @@ def chord_length(radius_m: float, height_m: float) -> float:
     return 2.0 * math.sqrt(radius_m**2 - (radius_m - h) ** 2)
 
 
+#: Profiles enveloped at once (a block of a few hundred kB stays in cache over the offsets).
+_ENVELOPE_ROWS = 8
+
+
 def rolling_envelope(profile: np.ndarray, radius_m: float, dx: float) -> np.ndarray:
     """Height of the lowest point of a rigid wheel rolling on ``profile`` (..., n) sampled at ``dx``.
 
@@ -132,10 +136,14 @@ def rolling_envelope(profile: np.ndarray, radius_m: float, dx: float) -> np.ndar
         raise ModelError(f"rolling_envelope: radius and dx must be > 0, got {radius_m!r}, {dx!r}")
     out = p.copy()
     reach = min(int(math.floor(radius_m / dx)), p.shape[-1] - 1)
-    for j in range(1, reach + 1):
-        lift = math.sqrt(radius_m**2 - (j * dx) ** 2) - radius_m  # <= 0: the rim is lower off-centre
-        np.maximum(out[..., :-j], p[..., j:] + lift, out=out[..., :-j])
-        np.maximum(out[..., j:], p[..., :-j] + lift, out=out[..., j:])
+    lifts = [math.sqrt(radius_m**2 - (j * dx) ** 2) - radius_m for j in range(1, reach + 1)]  # <= 0 off-centre
+    # a few profiles at a time, so the passes over the offsets run in cache (the rows are independent)
+    rows_p, rows_out = p.reshape(-1, p.shape[-1]), out.reshape(-1, p.shape[-1])
+    for r in range(0, rows_p.shape[0], _ENVELOPE_ROWS):
+        pb, ob = rows_p[r:r + _ENVELOPE_ROWS], rows_out[r:r + _ENVELOPE_ROWS]
+        for j, lift in enumerate(lifts, start=1):
+            np.maximum(ob[:, :-j], pb[:, j:] + lift, out=ob[:, :-j])
+            np.maximum(ob[:, j:], pb[:, :-j] + lift, out=ob[:, j:])
     return out
 
 

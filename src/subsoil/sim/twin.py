@@ -33,6 +33,7 @@ reassociation (``tests/sim/test_hot_path.py``).
 
 from __future__ import annotations
 
+import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -164,7 +165,6 @@ class Twin:
         if len(gens) != self.batch:
             raise ValueError("one generator per field is needed")
         self._hitch = machine.hitch_model()
-        tractor = machine.tractor_model()
         tp = machine.tractor
         # Field realisations, one per generator so the batch does not change them.
         if surface is None:
@@ -210,17 +210,16 @@ class Twin:
             "wheel": machine.sensor_ahead_of_tine("wheel"),
             "ultrasonic": machine.sensor_ahead_of_tine("ultrasonic"),
         }
-        # Exact ZOH of the linear machine.
-        ss = combined_state_space(self._hitch, tractor)
-        dyn = ss[:, [COMBINED_INPUTS.index(n) for n in _DYNAMIC_INPUTS]]
-        d = control.c2d(dyn, self.dt, method="zoh")
+        # Exact ZOH of the linear machine (once per machine and step: python-control's interconnection
+        # and linearisation cost more than drawing a few fields).
+        ss, d = _machine_zoh(machine, self.dt, _DYNAMIC_INPUTS)
         # (indexing the inputs keeps the states' order but not their labels: those are the whole model's)
         self.layout = Layout.of(d.input_labels, ss.state_labels)
         st = self.layout.states
         self._phi_t = np.ascontiguousarray(d.A.T)
         self._gam_t = np.ascontiguousarray(d.B.T)
         kh = machine.hitch.height_per_volt
-        self._y_row = np.asarray(ss.C[ss.output_labels.index("y_tool")]).ravel()  # y_tool = row @ state
+        self._y_row = np.array(ss.C[ss.output_labels.index("y_tool")], float).ravel()  # y_tool = row @ state
         lt = tp.l_tine
 
         def frame_row(a: float) -> np.ndarray:
@@ -466,6 +465,15 @@ class Twin:
             tine_height_m=self._y0 + self.state @ self._y_row,
             body_height_m=self._y0 + self.state @ self._body_row,
         )
+
+
+@functools.lru_cache(maxsize=8)
+def _machine_zoh(machine: Machine, dt: float, inputs: tuple[str, ...]):
+    """The combined state space of ``machine`` and its exact ZOH at step ``dt`` (s) for ``inputs``
+    (neither is changed by the twin, so twins of one machine share them)."""
+    ss = combined_state_space(machine.hitch_model(), machine.tractor_model())
+    dyn = ss[:, [COMBINED_INPUTS.index(n) for n in inputs]]
+    return ss, control.c2d(dyn, dt, method="zoh")
 
 
 def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 from typing import Iterable
 
 import numpy as np
+from scipy import sparse
 
 from ..errors import DataError
 from .kalman import TineEstimator
@@ -91,7 +92,7 @@ class FixedLagSmoother:
             raise DataError(f"the smoother's lag must be a whole number of samples >= 0, got {lag!r}")
         self.estimator, self.lag = estimator, int(lag)
         self._r = estimator.model.depth_row
-        self._a = estimator._a  # the filter's own (sparse) transition matrix
+        self._a = sparse.csr_matrix(estimator.model.A)  # a delay line but the machine's rows, as the filter's
         n, b = estimator.model.n, estimator.batch
         self._s = np.zeros((0, n))  # s_j, newest first
         self._m = np.zeros((b, 0))  # m_j

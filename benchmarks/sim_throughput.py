@@ -21,9 +21,15 @@ for the stepping alone (the pass minus building the twin with the same arguments
 in CPU time of this process: on a shared machine the CPU time is what one core delivers. BLAS runs
 on one thread (``OPENBLAS_NUM_THREADS=1`` unless set), so "one core" is what is measured.
 
+The 10x targets are judged on CPU time (what one core delivers, whatever else runs on a shared
+machine); the 1e7 target at batch 1000 on wall-clock time (the kernel and the field drawing use both
+cores there), so each line also prints the load average before and after its measurement.
+
 Run: ``.venv/bin/python benchmarks/sim_throughput.py`` (a few minutes: the reference at batch 1000
-is slow); ``--reps N`` repetitions (default 3); ``--python-control`` the older comparison (about half
-a minute); ``--profile`` prints a cProfile of the batch-of-100 pass (by own time) instead.
+is slow); ``--reps N`` repetitions (default 3); ``--batch-1000`` only the kernel's batch-of-1000 pass,
+``--reps`` times, in wall-clock time (for a quiet moment of the machine); ``--python-control`` the older
+comparison (about half a minute); ``--profile`` prints a cProfile of the batch-of-100 pass (by own time)
+instead.
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ import numpy as np  # noqa: E402
 from subsoil.commands._controllers import controller_from_arg  # noqa: E402
 from subsoil.machine import load_machine  # noqa: E402
 from subsoil.plant.field import load_field  # noqa: E402
+from subsoil.sim import kernel as kmod  # noqa: E402
 from subsoil.sim import trials  # noqa: E402
 from subsoil.sim.closed_loop import run_pass  # noqa: E402
 from subsoil.sim.settings import load_sim_settings  # noqa: E402
@@ -152,16 +159,19 @@ def _paired(run, reps: int) -> dict[str, dict[str, float]]:
 def kernel_against_reference(reps: int) -> None:
     machine, field, settings, ctrl = _setup()
     run_pass(machine, field, ctrl, speed_m_s=SPEED, length_m=1.0, batch=1, seed=1, kernel="compiled")  # load it
-    rates = {}
+    rates, walls = {}, {}
     for batch in BATCHES:
         steps = (round(LENGTH / SPEED * settings.control_rate)) * settings.steps_per_control * batch
+        load0 = os.getloadavg()[0]
         t = _paired(lambda k: run_pass(machine, field, ctrl, speed_m_s=SPEED, length_m=LENGTH, batch=batch,
                                        seed=1, settings=settings, kernel=k), reps)
         rates[batch] = {k: steps / t[k]["cpu"] for k in KERNELS}
+        walls[batch] = steps / t["compiled"]["wall"]
         print(f"pass, batch {batch:4d} ({steps:.2e} plant steps, whole pass): reference {rates[batch]['python']:9.3g}"
               f" steps/s CPU ({t['python']['cpu']:.2f} s CPU, {t['python']['wall']:.2f} s wall), kernel "
-              f"{rates[batch]['compiled']:9.3g} ({t['compiled']['cpu']:.3f} s CPU, {t['compiled']['wall']:.3f} s wall): "
-              f"{rates[batch]['compiled'] / rates[batch]['python']:.1f}x")
+              f"{rates[batch]['compiled']:9.3g} ({t['compiled']['cpu']:.3f} s CPU, {t['compiled']['wall']:.3f} s wall, "
+              f"{kmod.set_threads(batch)} thread(s)): {rates[batch]['compiled'] / rates[batch]['python']:.1f}x CPU; "
+              f"kernel {walls[batch]:.3g} steps/s wall; load average {load0:.2f} -> {os.getloadavg()[0]:.2f}")
     trial_field = load_field("field-a")
     reference_run_pass = trials.run_pass
 
@@ -186,8 +196,8 @@ def kernel_against_reference(reps: int) -> None:
     for batch in (1, 20):
         ratio = rates[batch]["compiled"] / rates[batch]["python"]
         print(f"target batch {batch}: >= 10x the reference: {'met' if ratio >= 10 else 'NOT met'} ({ratio:.1f}x)")
-    print(f"target batch 1000: >= 1e7 plant steps/s: {'met' if rates[1000]['compiled'] >= 1e7 else 'NOT met'} "
-          f"({rates[1000]['compiled']:.3g})")
+    print(f"target batch 1000: >= 1e7 plant steps/s wall: {'met' if walls[1000] >= 1e7 else 'NOT met'} "
+          f"({walls[1000]:.3g} wall, {rates[1000]['compiled']:.3g} CPU)")
     print(f"target trial simulation <= 0.2 s: {'met' if t['compiled']['cpu'] <= 0.2 else 'NOT met'} "
           f"({t['compiled']['cpu']:.3f} s CPU)")
 
@@ -231,12 +241,37 @@ def peak_memory(kernel: str) -> float:
     return int(done.stdout.strip().splitlines()[-1]) / 1024.0
 
 
+def batch_1000_wall(reps: int) -> None:
+    """The batch-of-1000 pass of the kernel alone, ``reps`` times: wall and CPU seconds and the load
+    average around each (the 1e7 target is wall-clock, so it wants a quiet machine)."""
+    machine, field, settings, ctrl = _setup()
+    run_pass(machine, field, ctrl, speed_m_s=SPEED, length_m=1.0, batch=1, seed=1, kernel="compiled")  # load it
+    steps = (round(LENGTH / SPEED * settings.control_rate)) * settings.steps_per_control * 1000
+    walls = []
+    for _ in range(reps):
+        load0 = os.getloadavg()[0]
+        cpu, wall, _ = _cpu(lambda: run_pass(machine, field, ctrl, speed_m_s=SPEED, length_m=LENGTH, batch=1000,
+                                             seed=1, settings=settings, kernel="compiled"))
+        walls.append(wall)
+        print(f"pass, batch 1000, kernel ({kmod.set_threads(1000)} threads): {wall:.3f} s wall, {cpu:.3f} s CPU: "
+              f"{steps / wall:.3g} steps/s wall, {steps / cpu:.3g} CPU; load average {load0:.2f} -> "
+              f"{os.getloadavg()[0]:.2f}")
+    best, median = steps / min(walls), steps / float(np.median(walls))
+    print(f"target batch 1000: >= 1e7 plant steps/s wall: {'met' if median >= 1e7 else 'NOT met'} "
+          f"(median of {reps}: {median:.3g}; best {best:.3g})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--profile", action="store_true", help="cProfile the batch-of-100 pass instead")
     ap.add_argument("--python-control", action="store_true", help="the comparison with a python-control loop")
     ap.add_argument("--reps", type=int, default=3, help="paired repetitions per figure (default 3)")
+    ap.add_argument("--batch-1000", action="store_true",
+                    help="only the kernel's batch-of-1000 pass, --reps times, in wall-clock time")
     args = ap.parse_args()
+    if args.batch_1000:
+        batch_1000_wall(args.reps)
+        return
     if args.profile:
         args = _setup()
         _pass(*args, 1)  # imports and caches out of the way

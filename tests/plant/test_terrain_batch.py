@@ -123,5 +123,8 @@ def test_the_twins_interpolation_is_numpys_row_by_row():
 
     xp = -7.0 + 0.25 * np.arange(60)
     fp = np.random.default_rng(0).normal(1.4, 0.1, size=(3, xp.size))
-    x = np.concatenate([[-7.5, xp[0], xp[-1], xp[-1] + 0.3], -7.0 + 0.01 * np.arange(1475)])
-    np.testing.assert_array_equal(_interp_rows(x, xp, fp), np.stack([np.interp(x, xp, row) for row in fp]))
+    grid = -7.0 + 0.01 * np.arange(1475)
+    # points in any order, and in order (a surface grid, with points before the first and past the last knot)
+    for x in (np.concatenate([[-7.5, xp[0], xp[-1], xp[-1] + 0.3], grid]),
+              np.concatenate([[-7.5], grid, [xp[-1], xp[-1] + 0.3]])):
+        np.testing.assert_array_equal(_interp_rows(x, xp, fp), np.stack([np.interp(x, xp, row) for row in fp]))

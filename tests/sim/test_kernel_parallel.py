@@ -134,15 +134,24 @@ def test_noise_refilled_on_threads_is_each_fields_own_stream():
     np.testing.assert_array_equal(got, want)
 
 
-def test_the_twins_wheel_envelope_on_a_thread_is_the_same(monkeypatch):
+def test_the_twins_preparations_on_threads_are_the_same(monkeypatch):
     machine, field = load_machine(), load_field("field-b")
     kw = dict(speed_m_s=1.0, length_m=1.0, batch=4, seed=5)
-    monkeypatch.setattr(twin_module, "_PREPARE_ON_A_THREAD", 1)
+    monkeypatch.setattr(twin_module, "_PREPARE_ON_THREADS", 1)
     threaded = Twin(machine, field, **kw)
-    monkeypatch.setattr(twin_module, "_PREPARE_ON_A_THREAD", ONE_THREAD)
+    monkeypatch.setattr(twin_module, "_PREPARE_ON_THREADS", ONE_THREAD)
     serial = Twin(machine, field, **kw)
     np.testing.assert_array_equal(threaded._wheel_ground.ground, serial._wheel_ground.ground)
+    np.testing.assert_array_equal(threaded._us_ground.target, serial._us_ground.target)
+    for name in ("front", "rear"):
+        for a, b in zip(threaded._tyres[name], serial._tyres[name]):
+            np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(threaded._rho, serial._rho)
+    np.testing.assert_array_equal(threaded._moisture, serial._moisture)
     np.testing.assert_array_equal(threaded.state, serial.state)
+    # the tyres' slopes are numpy's gradient of their envelope
+    height, slope = serial._tyres["front"]
+    np.testing.assert_array_equal(slope, np.gradient(height, serial.surface.dx, axis=1))
 
 
 def test_the_envelope_in_blocks_of_profiles_is_its_definition():

@@ -161,8 +161,8 @@ def synthesise_profiles(
     raw = np.empty((min(batch, _SYNTH_BLOCK), 2, n_k.size))
     # a few fields' transforms do not repay a second worker
     workers = _WORKERS if batch >= _FIELDS_PER_THREAD else 1
-    # the spectra up to the band's top line (irfft pads the lines above with zeros)
-    spectra = np.zeros((2, min(batch, _SYNTH_BLOCK), band.stop), complex)
+    # the spectra, their lines outside the band zero for every block
+    spectra = np.zeros((2, min(batch, _SYNTH_BLOCK), n_k.size), complex)
     for r0 in range(0, batch, _SYNTH_BLOCK):
         rows = slice(r0, min(batch, r0 + _SYNTH_BLOCK))
         m = rows.stop - rows.start
@@ -182,7 +182,6 @@ def synthesise_profiles(
             tine_part = scale * fn(p_tine)
             setattr(x_tine[:, band], part, tine_part)
             setattr(x_tyre[:, band], part, c * tine_part + own * (scale * fn(p_own)))
-        # (the buffers' lines outside the band stay zero from block to block)
         tine[rows] = fft.irfft(x_tine, n=n_syn, axis=1, workers=workers)[:, :n_points]
         tyre[rows] = fft.irfft(x_tyre, n=n_syn, axis=1, workers=workers)[:, :n_points]
     return tine, tyre

@@ -211,12 +211,16 @@ def set_threads(batch: int) -> int:
     return threads
 
 
-def _take(rng, count: int) -> np.ndarray:
-    """``count`` standard normals per field from the pass's streams, in takes of at most one block (so
-    each generator is drawn exactly as the reference's one-step takes draw it)."""
-    block = max(rng._normal._block, 1)
+def _noise(rng, count: int) -> tuple[np.ndarray, int]:
+    """``count`` standard normals per field from the pass's streams, as (array, first column), in
+    takes of at most one block (so each generator is drawn exactly as the reference's one-step takes
+    draw it): within a block the stream's own buffer, uncopied."""
+    stream = rng._normal
+    block = max(stream._block, 1)
+    if count <= block:
+        return stream.span(count)
     parts = [rng.standard_normal((rng.batch, min(block, count - i))) for i in range(0, count, block)]
-    return np.ascontiguousarray(np.concatenate(parts, axis=1)) if parts else np.zeros((rng.batch, 1))
+    return np.ascontiguousarray(np.concatenate(parts, axis=1)), 0
 
 
 def _refreshes(clock: float, dt: float, period: float, steps: int) -> tuple[np.ndarray, float]:
@@ -317,7 +321,7 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
         steps = (min(kc1, n - 1) - kc) * spc
         flags, clock_after = _refreshes(clock, dtp, period, max(steps, 0))
         count = steps * int(wpar.lvdt_noise > 0) + int(flags.sum()) * int(upar.noise > 0)
-        noise = _take(twin.rng, count) if draws_per_step else np.zeros((batch, 1))
+        noise, draw0 = _noise(twin.rng, count) if draws_per_step else (np.zeros((batch, 1)), 0)
         if flags.size == 0:
             flags = np.zeros(1, np.int64)
         # The fields run independently, but the reference re-tests every wheel's contact at a step where
@@ -334,7 +338,7 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
             k_after, slot_after, used = kernel(
                 kc, kc1, n, spc, decim, k, state, twin._phi_t, twin._gam_t, *indices, *rows, *layers, *grid,
                 *soil_par, wheel, wp, lvdt_coef, cal_coef, lvdt, scratch, ring, slot, us_held, usp, flags,
-                noise, sensor == "wheel",
+                noise, draw0, sensor == "wheel",
                 kp.kind, kp.index, kp.hold_v, kp.pid, pid_i, pid_d, pid_xp, kp.sos, kp.n_sections, kp.tf_delay, kp.tf,
                 tf_st, tf_line, tf_bias, last_cmd, fault, float(setpoint), pending, float(dtc),
                 rec, t_rec, x_rec, hang_all, hang, near)

@@ -135,6 +135,12 @@ class _Stream:
         self._pos = 0
 
     def take(self, count: int) -> np.ndarray:
+        buf, start = self.span(count)
+        return buf[:, start:start + count]
+
+    def span(self, count: int) -> tuple[np.ndarray, int]:
+        """The next ``count`` draws of every field where they lie: columns ``start .. start + count``
+        of the returned (C-ordered) buffer, without a copy."""
         if self._pos + count > self._buf.shape[1]:
             # what is left, then each field's fresh draws written in place (no per-field temporaries)
             left = self._buf.shape[1] - self._pos
@@ -143,9 +149,9 @@ class _Stream:
             _fill_rows(self._fill, self._gens, buf[:, left:])
             self._buf = buf
             self._pos = 0
-        out = self._buf[:, self._pos:self._pos + count]
+        start = self._pos
         self._pos += count
-        return out
+        return self._buf, start
 
 
 class BatchRNG:

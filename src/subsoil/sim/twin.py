@@ -67,7 +67,7 @@ _EX_TYRES = [FIELD_ROWS.index(n) for n in _TYRE_INPUTS]
 #: The combined model's states the twin reads by name (python-control's labels: subsystem_state).
 _HITCH_X, _HITCH_XDOT, _BODY_Z, _BODY_PITCH = "hitch_x", "hitch_xdot", "tractor_z", "tractor_theta"
 _CHUNK = 256                            # plant steps sampled from the field at once
-_PREPARE_ON_A_THREAD = 128              # fields from which the wheel's envelope is computed on a thread
+_PREPARE_ON_THREADS = 128               # fields from which the twin's preparations run on two threads
 
 
 @dataclass(frozen=True)
@@ -174,35 +174,43 @@ class Twin:
         self.surface = surface
         self.wheel = WheelSensor(machine.wheel_sensor, field)
         self.ultrasonic = UltrasonicSensor(machine.ultrasonic, field)
-        # The wheel's envelope is the longest of the preparations below and needs only the surface: for
-        # a large batch it is computed on a second thread meanwhile (numpy releases the interpreter).
-        pool = ThreadPoolExecutor(1) if self.batch >= _PREPARE_ON_A_THREAD else None
-        wheel_ground = pool.submit(self.wheel.prepare, self.surface) if pool else None
         # Soil varies over metres: draw it on a coarse grid and interpolate linearly to the surface grid.
         # A field without soil (a road) has no draught and no soil force.
-        if field.soil is None:
-            self._rho = self._moisture = np.full_like(self.surface.soil, np.nan)
-        else:
+        if field.soil is not None:
             step = self.settings.soil_spacing
             n = int(np.ceil((self.surface.x[-1] - self.surface.x[0]) / step)) + 1
             coarse = self.surface.x[0] + step * np.arange(n)
-            rho, moisture = realise_soil_lines(field.soil, float(coarse[0]), step, n, gens)
-            self._rho, self._moisture = _interp_rows(self.surface.x, coarse, rho), _interp_rows(self.surface.x, coarse, moisture)
+            lines = realise_soil_lines(field.soil, float(coarse[0]), step, n, gens)
         self.rng = BatchRNG(gens, self.settings.noise_buffer)
         # Sensors and what they roll on / look at; the LVDT is calibrated once per machine, as in the
         # paper, from a stream of its own (not a field's), so the calibration does not depend on the batch.
         self.calibration = self.wheel.calibrate(generator("wheel calibration", seed))
-        self._us_ground = self.ultrasonic.prepare(self.surface)
+        # What the sensors and tyres run on and the soil along the line, each from the surface (and the
+        # soil lines) alone: for a large batch on two threads (numpy releases the interpreter).
         dx = self.surface.dx
-        self._tyres = {}
-        for name, contact in (("front", machine.tyres.contact_length_front), ("rear", machine.tyres.contact_length_rear)):
+
+        def tyre(contact: float) -> tuple[np.ndarray, np.ndarray]:
             height = self.surface.tyre_enveloped(contact)
-            self._tyres[name] = (height, np.gradient(height, dx, axis=1))
-        if pool:
-            self._wheel_ground = wheel_ground.result()
-            pool.shutdown()
+            return height, _gradient_rows(height, dx)
+
+        tasks = {"wheel": lambda: self.wheel.prepare(self.surface),
+                 "beam": lambda: self.ultrasonic.prepare(self.surface),
+                 "front": lambda: tyre(machine.tyres.contact_length_front),
+                 "rear": lambda: tyre(machine.tyres.contact_length_rear)}
+        if field.soil is not None:
+            tasks["rho"] = lambda: _interp_rows(self.surface.x, coarse, lines[0])
+            tasks["moisture"] = lambda: _interp_rows(self.surface.x, coarse, lines[1])
+        if self.batch >= _PREPARE_ON_THREADS:
+            with ThreadPoolExecutor(2) as pool:
+                done = dict(zip(tasks, pool.map(lambda task: task(), tasks.values())))
         else:
-            self._wheel_ground = self.wheel.prepare(self.surface)
+            done = {name: task() for name, task in tasks.items()}
+        self._wheel_ground, self._us_ground = done["wheel"], done["beam"]
+        self._tyres = {name: done[name] for name in ("front", "rear")}
+        if field.soil is None:
+            self._rho = self._moisture = np.full_like(self.surface.soil, np.nan)
+        else:
+            self._rho, self._moisture = done["rho"], done["moisture"]
         # Positions along the line relative to the tine (m ahead).
         self._ahead = {
             "front": tp.tine_behind_rear_axle + tp.wheelbase,
@@ -476,13 +484,32 @@ def _machine_zoh(machine: Machine, dt: float, inputs: tuple[str, ...]):
     return ss, control.c2d(dyn, dt, method="zoh")
 
 
+def _gradient_rows(f: np.ndarray, dx: float) -> np.ndarray:
+    """``numpy.gradient(f, dx, axis=1)`` (central differences inside, one-sided at the ends), its
+    arithmetic written into one array without its temporaries."""
+    out = np.empty_like(f)
+    np.subtract(f[:, 2:], f[:, :-2], out=out[:, 1:-1])
+    out[:, 1:-1] /= 2.0 * dx
+    out[:, 0] = (f[:, 1] - f[:, 0]) / dx
+    out[:, -1] = (f[:, -1] - f[:, -2]) / dx
+    return out
+
+
 def _interp_rows(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> np.ndarray:
     """``numpy.interp(x, xp, fp[i])`` for every row i of ``fp`` at once (its formula: the slope of
     the knot interval times the distance from its left knot, plus that knot's value; ``fp[:, -1]``
     at and beyond the last knot, ``fp[:, 0]`` before the first)."""
     j = np.clip(np.searchsorted(xp, x, side="right") - 1, 0, xp.size - 2)
-    slope = (fp[:, j + 1] - fp[:, j]) / (xp[j + 1] - xp[j])
-    out = slope * (x - xp[j]) + fp[:, j]
+    slopes = (fp[:, 1:] - fp[:, :-1]) / (xp[1:] - xp[:-1])  # each knot interval's (the point's, gathered)
+    if np.all(x[1:] >= x[:-1]):
+        # x in order (a surface grid): each interval's slope and left value repeated over its points,
+        # the numbers of gathering them point by point copied in blocks
+        per_knot = np.bincount(j, minlength=xp.size - 1)
+        out = np.repeat(slopes, per_knot, axis=1) * (x - xp[j])
+        out += np.repeat(fp[:, :-1], per_knot, axis=1)
+    else:
+        out = np.take(slopes, j, axis=1) * (x - xp[j])
+        out += np.take(fp, j, axis=1)
     out[:, x >= xp[-1]] = fp[:, -1:]
     out[:, x < xp[0]] = fp[:, :1]
-    return np.ascontiguousarray(out)  # a row per field (the column gathers above give column order)
+    return out

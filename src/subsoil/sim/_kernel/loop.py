@@ -39,8 +39,8 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                  wheel, wp, lvdt_coef, cal_coef, lvdt, scratch,
                  # ultrasonic
                  ring, slot0, us_held, usp, refresh,
-                 # noise (per field, the stretch's draws in order) and the sensor fed back
-                 noise, use_wheel,
+                 # noise (per field, the stretch's draws in order from column draw0) and the sensor fed back
+                 noise, draw0, use_wheel,
                  # controllers
                  kind, cidx, hold_v, pid, pid_i, pid_d, pid_xp, sos, n_sec, tf_delay, tf, tf_st, tf_line,
                  tf_bias, last_cmd, fault, setpoint, pending, dtc,
@@ -79,7 +79,7 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
     frac = np.empty((max(n_steps, 1), 4))             # f1, f2, fw, fu
     draws = np.empty((max(n_steps, 1), 2), np.int64)  # the LVDT's and the ultrasonic's draw
     slots = np.empty((max(n_steps, 1), 2), np.int64)  # the ring's slot written, and the next
-    draw = 0
+    draw = draw0
     slot = slot0
     for si in range(n_steps):
         kk = k_start + si
@@ -354,4 +354,4 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                         volts = volts + lvdt_noise * noise[b, draws[si, 0]]
                     code = np.rint((min(max(volts, adc_min), adc_max) - adc_min) / lsb)
                     lvdt[b] = adc_min + code * lsb
-    return k, slot, draw
+    return k, slot, draw - draw0

@@ -110,8 +110,13 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
     k = k_start + n_steps
     # --- each field over the stretch: independent of the others, so the fields run in parallel ---
     for b in prange(batch):
+        # the field's machine, wheel and sensor states held in locals over the stretch, stored after it
+        xs = np.empty(ns)
         nxt = np.empty(ns)
-        cur = np.empty(ns)
+        for s in range(ns):
+            xs[s] = state[b, s]
+        wy, wv, wfp, won = wheel[b, 0], wheel[b, 1], wheel[b, 2], wheel[b, 3] > 0.5
+        lv, ush, fb, yb = lvdt[b], us_held[b], force[b], y0[b]
         sec_new = np.empty((sos.shape[1], 2))
         for c in range(n_kc):
             kc = kc0 + c
@@ -126,8 +131,8 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
             w_k = moist[b, it] * (1.0 - ft) + moist[b, it + 1] * ft
             yt = 0.0
             for s in range(ns):
-                yt += state[b, s] * y_row[s]
-            tine = y0[b] + yt
+                yt += xs[s] * y_row[s]
+            tine = yb + yt
             depth = soil_k - tine
             draught = np.nan
             if has_soil:
@@ -155,17 +160,17 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                     draught = (0.0 if kn < 0.0 else kn) * N_PER_KN
                 else:
                     draught = 0.0
-                force[b] = vff * draught
+                fb = vff * draught
             else:
-                force[b] = 0.0
+                fb = 0.0
             # --- what the sensor says, and the controller ---
             if use_wheel:
                 hv = 0.0
                 for cc in cal_coef:
-                    hv = hv * lvdt[b] + cc
+                    hv = hv * lv + cc
                 measured = ftt - (hv - sink)
             else:
-                measured = ftt - ((us_held[b] - hap) - 0.0)
+                measured = ftt - ((ush - hap) - 0.0)
             kb = kind[b]
             ci = cidx[b]
             if kb == 0:
@@ -247,20 +252,20 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 rec[1, b, j] = measured
                 rec[2, b, j] = applied
                 rec[3, b, j] = soil_k
-                rec[4, b, j] = lvdt[b]
-                rec[5, b, j] = us_held[b]
+                rec[4, b, j] = lv
+                rec[5, b, j] = ush
                 rec[6, b, j] = draught
                 rec[7, b, j] = w_k
                 rec[8, b, j] = rho_k
-                rec[9, b, j] = state[b, s_x] + v0
+                rec[9, b, j] = xs[s_x] + v0
                 pp = 0.0
                 bb = 0.0
                 for s in range(ns):
-                    pp += state[b, s] * pitch_row[s]
-                    bb += state[b, s] * body_row[s]
+                    pp += xs[s] * pitch_row[s]
+                    bb += xs[s] * body_row[s]
                 rec[10, b, j] = pp
                 rec[11, b, j] = tine
-                rec[12, b, j] = y0[b] + bb
+                rec[12, b, j] = yb + bb
             if kc == n_ctrl - 1:
                 break
             # --- the machine and the sensors over one control period (spc plant steps) ---
@@ -278,20 +283,17 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 w2 = h2[b, i2] * (1.0 - f2) + h2[b, i2 + 1] * f2
                 dw2 = speed * (g2[b, i2] * (1.0 - f2) + g2[b, i2 + 1] * f2)
                 if dead_band > 0:
-                    xa = state[b, s_x] + v0
+                    xa = xs[s_x] + v0
                     err = vs - xa
                     sgn = 1.0 if err > 0 else (-1.0 if err < 0 else 0.0)
                     drive = xa + sgn * max(abs(err) - dead_band, 0.0)
                 else:
                     drive = vs
                 dv = drive - v0
-                for q in range(ns):
-                    cur[q] = state[b, q]
-                fb = force[b]
                 for s in range(ns):
                     acc = 0.0
                     for q in range(ns):
-                        acc += cur[q] * phi_c[s, q]
+                        acc += xs[q] * phi_c[s, q]
                     tyre = w1 * gam[i_w1, s] + dw1 * gam[i_dw1, s] + w2 * gam[i_w2, s] + dw2 * gam[i_dw2, s]
                     nxt[s] = acc + (tyre + (fb * gam[i_fs, s] + dv * gam[i_v, s]))
                 # the hitch's flow limit and end stops (lo, hi: the bounds of its (x, xdot))
@@ -302,15 +304,15 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 fy_w = 0.0
                 fy_u = 0.0
                 for s in range(ns):
-                    state[b, s] = nxt[s]
                     fy_w += nxt[s] * w_row[s]
                     fy_u += nxt[s] * u_row[s]
-                fy_w = (y0[b] + ftt) + fy_w
-                fy_u = (y0[b] + ftt) + fy_u
+                xs, nxt = nxt, xs
+                fy_w = (yb + ftt) + fy_w
+                fy_u = (yb + ftt) + fy_u
                 # the wheel: one step of the arm with unilateral contact
                 ga = w_ground[b, iw]
                 ground = ga + (w_ground[b, iw + 1] - ga) * fw
-                y, vw, y_fp, was_on = wheel[b, 0], wheel[b, 1], wheel[b, 2], wheel[b, 3] > 0.5
+                y, vw, y_fp, was_on = wy, wv, wfp, won
                 v_f = (fy_w - y_fp) * inv_dtp
                 accel = wf_a0 + wf_k * (fy_w - y) - wf_c * (vw - v_f)
                 v_new = vw + accel * dtp
@@ -333,10 +335,7 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                     on = retest
                 elif retest != on:
                     near[b, si] = 1
-                wheel[b, 0] = y_new
-                wheel[b, 1] = v_new
-                wheel[b, 2] = fy_w
-                wheel[b, 3] = 1.0 if on else 0.0
+                wy, wv, wfp, won = y_new, v_new, fy_w, on
                 # the ultrasonic: delay line, refreshed output
                 ta = b_target[b, iu]
                 target = ta + (b_target[b, iu + 1] - ta) * fu
@@ -344,7 +343,7 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 if refresh[si] != 0:
                     delayed = ring[b, slots[si, 1]]
                     reading = delayed + us_noise * noise[b, draws[si, 1]] if us_noise > 0 else delayed
-                    us_held[b] = min(max(reading, r_min), r_max)
+                    ush = min(max(reading, r_min), r_max)
                 if step == spc - 1:
                     h = min(max(fy_w - y_new, s_min), s_max)
                     volts = 0.0
@@ -353,5 +352,9 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                     if lvdt_noise > 0:
                         volts = volts + lvdt_noise * noise[b, draws[si, 0]]
                     code = np.rint((min(max(volts, adc_min), adc_max) - adc_min) / lsb)
-                    lvdt[b] = adc_min + code * lsb
+                    lv = adc_min + code * lsb
+        for s in range(ns):
+            state[b, s] = xs[s]
+        wheel[b, 0], wheel[b, 1], wheel[b, 2], wheel[b, 3] = wy, wv, wfp, 1.0 if won else 0.0
+        lvdt[b], us_held[b], force[b] = lv, ush, fb
     return k, slot, draw - draw0

@@ -361,8 +361,9 @@ def _sinkage(p: ContactParams, n_points: int, dx: float, batch: int, src) -> np.
     """Wheel sinkage along the line: mean + Gaussian-correlated variation, never negative.
 
     White noise smoothed by a Gaussian kernel of standard deviation sigma has the correlation
-    ``exp(-r^2 / (4 sigma^2))``; sigma = l / 2 gives the correlation length l. The result is rescaled by
-    the kernel's energy so its standard deviation is ``sinkage_sd``.
+    ``exp(-r^2 / (4 sigma^2))``; sigma = l / 2 gives the correlation length l (the smoothing is
+    periodic along the line, :func:`_smooth_periodic`). The result is rescaled by the kernel's energy
+    so its standard deviation is ``sinkage_sd``.
     """
     out = np.full((batch, n_points), p.sinkage)
     if p.sinkage_sd == 0.0:
@@ -371,8 +372,38 @@ def _sinkage(p: ContactParams, n_points: int, dx: float, batch: int, src) -> np.
     impulse = np.zeros(int(8 * sigma) + 1)
     impulse[impulse.size // 2] = 1.0
     gain = math.sqrt(float(np.sum(ndimage.gaussian_filter1d(impulse, sigma, mode="constant") ** 2)))
-    noise = ndimage.gaussian_filter1d(src.rows("standard_normal", shape=(n_points,)), sigma, axis=1, mode="wrap")
+    noise = _smooth_periodic(src.rows("standard_normal", shape=(n_points,)), sigma)
     return np.clip(out + p.sinkage_sd * noise / gain, 0.0, None)
+
+
+def _smooth_periodic(white: np.ndarray, sigma: float) -> np.ndarray:
+    """Each row smoothed by scipy's Gaussian kernel of ``sigma`` samples (truncated at 4 sigma and
+    normalised, as ``ndimage.gaussian_filter1d``), the row taken as periodic (its ``mode="wrap"``).
+
+    The same sums in another order: each row extended periodically by the kernel's reach r on both
+    sides and convolved with the kernel by FFT on a fast length (at least n + 4 r, so nothing wraps
+    round), the n sums whose kernel lies inside the extension kept. Rows shorter than the kernel are
+    left to ndimage (which wraps them several times).
+    """
+    n = white.shape[1]
+    reach = int(4.0 * sigma + 0.5)
+    if reach >= n:
+        return ndimage.gaussian_filter1d(white, sigma, axis=1, mode="wrap")
+    kernel = np.exp(-0.5 / sigma**2 * np.arange(-reach, reach + 1) ** 2)
+    kernel /= kernel.sum()
+    length = fft.next_fast_len(n + 4 * reach, real=True)
+    gain = fft.rfft(kernel, n=length)
+    out = np.empty_like(white)
+    extended = np.zeros((min(white.shape[0], _SYNTH_BLOCK), length))  # zero beyond n + 2 r
+    for r0 in range(0, white.shape[0], _SYNTH_BLOCK):  # a block of rows at a time, in cache
+        rows = slice(r0, min(white.shape[0], r0 + _SYNTH_BLOCK))
+        ext = extended[:rows.stop - rows.start]
+        ext[:, :reach], ext[:, reach:reach + n], ext[:, reach + n:n + 2 * reach] = \
+            white[rows, n - reach:], white[rows], white[rows, :reach]
+        spectrum = fft.rfft(ext, axis=1)
+        spectrum *= gain
+        out[rows] = fft.irfft(spectrum, n=length, axis=1)[:, 2 * reach:2 * reach + n]
+    return out
 
 
 @dataclass(frozen=True, eq=False)

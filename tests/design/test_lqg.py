@@ -66,7 +66,7 @@ def test_more_speed_weight_less_activity_more_variance(setup):
 def test_weight_for_a_target_activity():
     model = _model_b(("wheel",))
     p = load_lqg_params()
-    target = 0.01**2
+    target = 0.02**2  # inside the sweep's range on field B with the wheel alone (13-63 mm/s)
     rho = weight_for_activity(model, target, p)
     got = lqg_statistics(model, *lqg_gain(model, p, rho))["speed_ms"]
     assert got == pytest.approx(target, rel=1e-3)

@@ -1,5 +1,7 @@
 """The estimator's ground model: the field's ISO 8608 spectrum by first-order shaping stages of the
-slope, against the spectrum itself and against a long draw of the model; the random walk it replaced."""
+slope, against the spectrum itself and against a long draw of the model; the tyres' inputs, the line's
+ground through the tracks' coherence and the contact patch plus their own part; the random walk it
+replaced."""
 
 import dataclasses
 import math
@@ -9,7 +11,7 @@ import pytest
 from scipy.signal import welch
 
 from subsoil.errors import ModelError
-from subsoil.estimation.model import ground_shaping, tine_model
+from subsoil.estimation.model import ground_shaping, tine_model, track_shaping, tyre_kernel
 from subsoil.estimation.settings import load_estimation
 from subsoil.machine import load_machine
 from subsoil.plant.field import load_field
@@ -65,15 +67,45 @@ def test_random_walk_is_the_one_stage_model_matched_at_one_frequency():
     q = 2 * math.pi**2 * float(iso8608_psd(n_ref, surface)) * n_ref**2
     np.testing.assert_allclose(shape.step_var, [q * 0.5 / 30], rtol=1e-12)
     assert shape.poles.tolist() == [0.0]
-    # its model has no slope state, the shaped one one per fitted stage
+    # its model has no slope state, the shaped one one per fitted stage of the ground and of each track
     machine, field = load_machine(), load_field("field-a")
     common = dict(speed_m_s=0.5, fs=10.0, setpoint_m=0.15, sensors=("wheel",))
     walk = tine_model(machine, field, params=params, **common)
     shaped = tine_model(machine, field, params=load_estimation(), **common)
     stages = ground_shaping(surface, 0.5, 0.05, load_estimation()).poles.size
-    assert [s for s in walk.labels if s.startswith("ground_slope")] == []
+    assert [s for s in walk.labels if "slope" in s] == []
     assert [s for s in shaped.labels if s.startswith("ground_slope")] == [f"ground_slope{j}" for j in range(stages)]
-    assert shaped.n == walk.n + stages
+    tracks = [track_shaping(surface, c, 0.05, load_estimation()).poles.size
+              for c in (machine.tyres.contact_length_front, machine.tyres.contact_length_rear)]
+    assert [s for s in shaped.labels if s.startswith("track")] == [f"track{i + 1}_slope{j}" for i in range(2)
+                                                                    for j in range(tracks[i])]
+    # the line reaches the front tyre's kernel beyond its axle
+    reach = tyre_kernel(surface, machine.tyres.contact_length_front, 0.05, load_estimation()).size // 2
+    assert shaped.ground.stop - shaped.ground.start == walk.ground.stop - walk.ground.start + reach
+    np.testing.assert_array_equal(tyre_kernel(surface, 0.3, 0.05, params), [1.0])
+
+
+@pytest.mark.parametrize("name, speed", [("field-a", 0.5), ("field-b", 6 / 3.6)])
+def test_a_tyre_reads_the_enveloped_track_coherent_with_the_line(name, speed):
+    """The tyre's input, kernel over the line plus its own part: its PSD is the enveloped track's,
+    ``Gd sinc^2(n L)``, and its coherent part the field's tyre coherence through the patch."""
+    surface, params, dx, contact = load_field(name).surface, load_estimation(), speed / 30, 0.45
+    kernel = tyre_kernel(surface, contact, dx, params)
+    np.testing.assert_allclose(kernel, kernel[::-1], atol=1e-15)  # zero phase: no shift of the track
+    # truncated to +-1 m, the Cauchy kernel of exp(-n / n_c) keeps 0.72 of the long waves' 0.9
+    assert 0.65 < kernel.sum() < surface.tyre_coherence
+    m = np.arange(kernel.size) - kernel.size // 2
+    n = np.geomspace(0.1, 0.75 / contact, 40)
+    response = np.cos(2 * np.pi * np.outer(n, m) * dx) @ kernel
+    coherent = surface.tyre_coherence * np.exp(-n / surface.tyre_coherence_cutoff) * np.sinc(n * contact)
+    np.testing.assert_allclose(response, coherent, atol=0.07)
+    ground, own = ground_shaping(surface, speed, dx, params), track_shaping(surface, contact, dx, params)
+    n = np.geomspace(surface.n_min, 0.6 / contact, 40)
+    response = np.cos(2 * np.pi * np.outer(n, m) * dx) @ kernel
+    tyre = response**2 * ground.psd(n, dx) + own.psd(n, dx)
+    miss_db = 10 * np.log10(tyre / (iso8608_psd(n, surface) * np.sinc(n * contact) ** 2))
+    # the own part rises with 1 - c(n)^2 around n_c, which the stages follow to within 3 dB
+    assert np.max(np.abs(miss_db)) < 3.5 and np.sqrt(np.mean(miss_db**2)) < 1.5, np.round(miss_db, 2)
 
 
 def test_a_band_above_the_sampling_is_one_clear_error():

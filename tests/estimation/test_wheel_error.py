@@ -104,7 +104,7 @@ def test_filter_with_the_error_state_is_white_and_honest_on_its_own_model():
     again = TineModel.from_json(model.to_json())
     np.testing.assert_array_equal(again.P0, model.P0)
     rng = np.random.default_rng(12)
-    batch, n = 8, 600
+    batch, n = 16, 600  # 16 fields: the errors are correlated over many samples, 8 leave the share loose
     x = rng.multivariate_normal(np.zeros(model.n), model.P0, size=batch)
     chol = np.linalg.cholesky(model.W)
     est = TineEstimator(model, batch)

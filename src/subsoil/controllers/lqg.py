@@ -144,13 +144,27 @@ class LQGController(EstimatorLoop):
             raise DataError("LQG integral gain must be a finite number")
         self._ground_gain = float(self.gain[model.ground].sum())
         self._q = 0.0
+        self._resume = None
 
     def reset(self) -> None:
         super().reset()
         self._q = 0.0
+        self._resume = None
+
+    def set_auto(self) -> None:
+        # bumpless at the switch itself: the first automatic sample starts from the last manual command
+        # (the estimate moves between the last manual sample and the first automatic one, and the
+        # preview's gains on the ground's slope make that move worth volts with the wheel alone)
+        if self._manual is not None:
+            self._resume = self._manual
+        super().set_auto()
 
     def law(self, est, setpoint, dt):
         shift = self.model.setpoint - np.asarray(setpoint, float)
+        if self._resume is not None and self.integral_gain != 0.0:
+            free = self.v_nominal - est.x @ self.gain - self._ground_gain * shift
+            self._q = (free - np.broadcast_to(self._resume, free.shape)) / self.integral_gain
+        self._resume = None
         v = self.v_nominal - est.x @ self.gain - self._ground_gain * shift - self.integral_gain * self._q
         inside = (v > self.v_min) & (v < self.v_max)
         self._q = self._q + np.where(inside, (est.depth() - setpoint) * self.model.dt, 0.0)

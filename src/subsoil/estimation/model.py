@@ -5,13 +5,13 @@ State (deviations from the start of the pass; the twin starts at the static equi
 zero there)::
 
     X = [ machine (6)      hitch x - v_nominal, xdot, body bounce z, pitch theta, z', theta'
-          tyre tracks (2)  how the front and rear tyres' tracks differ from the tine's line, d1, d2
+          tyre tracks (2)  the front and rear tyres' tracks' own parts, not shared with the tine's line, d1, d2
           soil force (1)   the vertical soil force on the tine f_s, about its value at the start
           ground (N + 1)   G_0 .. G_N: the soil the tine will meet, every dx = v / fs ahead of it,
                            relative to the set depth (the tine's depth is G_0 - y_tool), on to the
-                           front axle
+                           front axle and as far beyond it as its tyre's input reaches
           pending (d)      commands computed but not yet acting (computation delay d samples)
-          ground slope (K) the shaping stages of the ground entering at the front (below)
+          slopes           the shaping stages of the ground entering at the front and of d1, d2 (below)
           wheel error (m)  the wheel's correlated error, when identified for the field (below)
           sensor offsets   IMU pitch bias, heave offset and its drift rate; GNSS altitude offset ]
 
@@ -31,21 +31,28 @@ of ``0 < alpha < 2`` (Keshner, M. S. (1982). 1/f noise. Proc. IEEE 70(3), 212-21
 Discrete simulation of colored noise and stochastic processes and 1/f^alpha power law noise generation.
 Proc. IEEE 83(5), 802-827). The stages' variances are the non-negative least squares fit of the
 sampled model's exact PSD to the field's (relative error, over the band up to the sampling's Nyquist
-frequency). Below the lowest corner the ground is a random walk again, so it never reverts to a
-mean: the leak only keeps the model stable, as the LQR's Riccati equation needs, its length
-``l_leak`` far beyond the field's longest wave, because a model whose ground and tyres revert to a
-mean makes the LQR act on a common rise of ground, tyres and body that the wheel alone cannot see (and
-that does not change the depth). ``ground_model = "random_walk"`` is the earlier model, one white
-stage (``w = 2``) matched to the field's PSD at ``n_ref = f_match / v`` (the hitch's band at the pass
-speed), ``var e = q dx``, ``q = 2 pi^2 Gd(n_ref) n_ref^2``: it has far more short waves than the
-fields and, at their steeper exponents, too little long-wave power.
+frequency). The leak's corner is the field's longest wave ``n_min``: the field has no relief beyond
+it, so the model's ground reverts to its mean over ``1 / (2 pi n_min)`` (16 m at 100 m) and its variance
+is the band's (37 mm sd on field B), as the field's is. ``ground_model = "random_walk"`` is the earlier
+model, one white stage (``w = 2``) matched to the field's PSD at ``n_ref = f_match / v`` (the hitch's
+band at the pass speed), ``var e = q dx``, ``q = 2 pi^2 Gd(n_ref) n_ref^2``, with a leak of
+``ground_leak_length`` (10 km) only to keep the model stable, as the LQR's Riccati equation needs: it
+has far more short waves than the fields, too little power in the long ones, and wanders by metres
+over a long pass where the field stays within centimetres.
 
-The tyres roll on the same ground further ahead: ``w_i = G_(c_i) + d_i`` with ``c_i`` the cell of
-axle ``i`` and ``d_i`` the difference of its track from the tine's line (the tracks run beside it,
-coherent in the long waves, not in the short), a first-order process of standard deviation ``track_sd``
-over ``track_length``. Tying the tyres to the line keeps the body's pitch and the hitch's command
-bounded in the model as they are on a field. A tyre's rate ``w'`` over a sample is its step divided by
-``dt``. The vertical soil force follows the soil along the pass, a random walk
+The tyres roll on the same ground further ahead, on tracks about 0.9 m beside the tine's line that
+share its long waves, not its short ones, each tyre enveloping its track over its contact patch
+``L`` (as the twin's tyres do). With the spectrum model a tyre's input is ``w_i = sum_m k_m G_(c_i + m)
++ d_i``: the line's cells within ``tyre_coherence_reach`` of the axle's cell ``c_i`` weighted by the
+zero-phase kernel whose response is the coherent part of the track through the patch, ``c(n) sinc(n
+L)`` (:func:`tyre_kernel`; ``c(n)`` the field's tyre coherence, as the twin draws its tracks), plus
+the track's own part ``d_i``, shaped like the ground (:func:`track_shaping`) to the rest of the
+enveloped track's PSD, ``Gd(n) (sinc^2(n L) - K(n)^2)``; the line reaches that far beyond the front
+axle. The front and rear tyres' own parts are independent in the model, where on a field the rear
+tyre runs in the front one's track. With the random walk a tyre reads the cell under its axle plus
+``d_i``, a first-order process of standard deviation ``track_sd`` over ``track_length``. Tying the
+tyres to the line keeps the body's pitch and the hitch's command bounded in the model as they are on
+a field. A tyre's rate ``w'`` over a sample is its step divided by ``dt``. The vertical soil force follows the soil along the pass, a random walk
 in distance with the same leak (``soil_force_walk`` N per sqrt(m)); being in the state, a slow change
 of it is estimated (from the frame's heave and the hitch) and the LQR takes it out as an integrator would.
 
@@ -94,10 +101,13 @@ from ..plant.terrain import iso8608_psd
 from ..plant.tractor import COMBINED_INPUTS, combined_state_space
 from .settings import DEPTH_SENSORS, SENSOR_NAMES, EstimationParams, WheelErrorParams
 
-__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "Row", "TineModel", "GroundShaping", "tine_model", "ground_shaping",
+__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "Row", "TineModel", "GroundShaping", "tine_model", "ground_shaping", "track_shaping",
+           "tyre_kernel",
            "gauss_markov"]
 _DYN = COMBINED_INPUTS[:6]  # w1, dw1, w2, dw2, f_s, v
 _FIT_POINTS = 200  # log-spaced frequencies of the ground spectrum's fit: many per stage, a numerical choice
+_OWN_FLOOR = 0.05  # least share of the enveloped track's PSD left to a tyre's own part (kernel truncation)
+_ENVELOPE_EDGE = 0.75  # n L where a contact patch's moving average keeps sinc^2 = 0.09 of the power: fit below
 
 
 @dataclass(frozen=True)
@@ -185,13 +195,15 @@ class GroundShaping:
     """The ground model per cell ``dx`` (module docstring): the front cell ``G_N[k+1] = leak G_N[k] +
     sum_j s_j[k+1]``, each slope stage ``s_j[k+1] = pole_j s_j[k] + e_j``, ``var e_j = step_var_j``
     (the random walk: one stage of pole 0). ``misfit_db``: rms of ``10 log10`` model / field PSD over the
-    fitted band (0 for the random walk, matched at one frequency)."""
+    fitted band (0 for the random walk, matched at one frequency); ``variance``: the field's over the
+    band (m^2; 0 for the random walk)."""
 
     leak: float
     poles: np.ndarray
     step_var: np.ndarray
     band: tuple[float, float]
     misfit_db: float
+    variance: float = 0.0
 
     def psd(self, n, dx_m: float) -> np.ndarray:
         """The model's one-sided displacement PSD (m^3) at spatial frequencies ``n`` (1/m), exact for
@@ -199,14 +211,20 @@ class GroundShaping:
         return _stage_psd(np.asarray(n, float), dx_m, self.leak, self.poles) @ self.step_var
 
     def increment_variance(self, cells: np.ndarray) -> np.ndarray:
-        """Variance of ``G_(i + m) - G_i`` over ``m`` cells (m^2), the leak apart: ``sum_j v_j (m + 2
-        sum_(l < m) (m - l) pole_j^l)`` with ``v_j`` the stage's stationary variance."""
-        m = np.asarray(cells, float)[:, None]
-        b = self.poles[None, :]
-        v = self.step_var / (1.0 - self.poles**2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            pair = np.where(b > 0, b * (m * (1.0 - b) - (1.0 - b**m)) / (1.0 - b) ** 2, 0.0)
-        return (m + 2.0 * pair) @ v
+        """Variance of ``G_(i + m) - G_i`` over ``m`` cells (m^2) in the stationary process: ``2 (S_00 -
+        (F^m S)_00)`` with ``F`` the recursion of ``(G, s_1 .. s_K)`` and ``S`` its covariance."""
+        k = self.poles.size
+        F = np.zeros((k + 1, k + 1))
+        F[0, 0], F[0, 1:], F[1:, 1:] = self.leak, self.poles, np.diag(self.poles)
+        U = np.vstack([np.ones(k), np.eye(k)])  # e_j enters s_j and, through it, G the same sample
+        S = solve_discrete_lyapunov(F, U @ np.diag(self.step_var) @ U.T)
+        m = np.asarray(cells, int)
+        out, col, lag = np.empty(m.size), S[:, 0].copy(), 0
+        for i in np.argsort(m):
+            while lag < m[i]:
+                col, lag = F @ col, lag + 1
+            out[i] = 2.0 * (S[0, 0] - col[0])
+        return out
 
 
 def _stage_psd(n: np.ndarray, dx_m: float, leak: float, poles: np.ndarray) -> np.ndarray:
@@ -222,26 +240,80 @@ def ground_shaping(surface: SurfaceParams, speed_m_s: float, dx_m: float, params
     non-negative least squares fit of the model's exact sampled PSD to the field's ISO 8608 ``Gd(n)``
     in relative error, on a log-spaced grid of that band. ``random_walk``: one white stage, matched at
     ``ground_match_frequency / speed``."""
-    leak = math.exp(-dx_m / params.ground_leak_length)
     if params.ground_model == "random_walk":
+        leak = math.exp(-dx_m / params.ground_leak_length)
         n_ref = params.ground_match_frequency / speed_m_s
         q = 2.0 * math.pi**2 * float(iso8608_psd(n_ref, surface)) * n_ref**2
         return GroundShaping(leak, np.zeros(1), np.array([q * dx_m]), (n_ref, n_ref), 0.0)
-    lo, hi = surface.n_min, min(surface.n_max, 0.5 / dx_m)
+    return _fit_stages(lambda n: iso8608_psd(n, surface), surface.n_min, min(surface.n_max, 0.5 / dx_m),
+                       dx_m, _band_leak(surface, dx_m), params.ground_stages, surface)
+
+
+def tyre_kernel(surface: SurfaceParams, contact_length_m: float, dx_m: float, params: EstimationParams) -> np.ndarray:
+    """Weights ``k_m``, ``m = -M .. M`` (``M dx`` the preset's ``tyre_coherence_reach``), of the ground
+    line's cells in a tyre's input, ``w = sum_m k_m G_(c + m) + d`` (module docstring): the zero-phase
+    filter whose response is the coherent part of the track seen through the contact patch,
+    ``c(n) sinc(n L)``, by frequency sampling over ``0 .. 1 / (2 dx)``, truncated to the reach: the
+    response stays within a few hundredths of it above ``n`` 0.1 1/m and falls short of ``c(0)`` in
+    the longest waves (the slow tail of ``c``'s Cauchy kernel), which the tyre's own part then carries.
+    The random walk model: the point under the axle."""
+    if params.ground_model == "random_walk":
+        return np.ones(1)
+    reach = int(round(params.tyre_coherence_reach / dx_m))
+    n = np.linspace(0.0, 0.5 / dx_m, _FIT_POINTS * 8)
+    m = np.arange(-reach, reach + 1)
+    k = np.trapezoid(_coherent_response(n, surface, contact_length_m)[None, :]
+                     * np.cos(2.0 * math.pi * np.outer(m, n) * dx_m), n, axis=1) * 2.0 * dx_m
+    return k
+
+
+def _coherent_response(n, surface: SurfaceParams, contact_length_m: float):
+    return surface.tyre_coherence * np.exp(-n / surface.tyre_coherence_cutoff) * np.sinc(n * contact_length_m)
+
+
+def track_shaping(surface: SurfaceParams, contact_length_m: float, dx_m: float,
+                  params: EstimationParams) -> GroundShaping:
+    """The part of a tyre's enveloped track the tine's line does not share, per cell ``dx_m`` (module
+    docstring). ``spectrum``: the same stages fitted to ``Gd(n) (sinc^2(n L) - K(n)^2)``, ``K`` the
+    response of :func:`tyre_kernel` (so the tyre's input has the enveloped track's PSD), over the
+    field's band up to where the patch keeps a tenth of the power; ``random_walk``: the first-order
+    process of ``track_sd`` over ``track_length``."""
+    if params.ground_model == "random_walk":
+        a = math.exp(-dx_m / params.track_length)
+        return GroundShaping(a, np.zeros(1), np.array([params.track_sd**2 * (1 - a**2)]), (0.0, 0.0), 0.0)
+    kernel = tyre_kernel(surface, contact_length_m, dx_m, params)
+    m = np.arange(kernel.size) - kernel.size // 2
+
+    def target(n):
+        response = np.cos(2.0 * math.pi * np.outer(n, m) * dx_m) @ kernel
+        enveloped = np.sinc(n * contact_length_m) ** 2
+        # the kernel's truncation may pass a little more than the coherent part: keep a floor of it
+        return iso8608_psd(n, surface) * np.maximum(enveloped - response**2, _OWN_FLOOR * enveloped)
+
+    hi = min(surface.n_max, 0.5 / dx_m, _ENVELOPE_EDGE / contact_length_m)
+    return _fit_stages(target, surface.n_min, hi, dx_m, _band_leak(surface, dx_m), params.ground_stages, surface)
+
+
+def _band_leak(surface: SurfaceParams, dx_m: float) -> float:
+    """The spectrum model's leak: a corner at the field's longest wave ``n_min``, below which the
+    field has no relief (its PSD flattens there, and the ground's variance is the band's)."""
+    return math.exp(-2.0 * math.pi * surface.n_min * dx_m)
+
+
+def _fit_stages(target, lo: float, hi: float, dx_m: float, leak: float, stages: int, surface) -> GroundShaping:
     if not lo < hi:
         raise ModelError(f"the field's band {surface.n_min:g}-{surface.n_max:g} 1/m lies above the model's "
                          f"Nyquist frequency {0.5 / dx_m:g} 1/m")
-    corners = np.geomspace(lo, hi, int(params.ground_stages))
+    corners = np.geomspace(lo, hi, int(stages))
     poles = np.exp(-2.0 * math.pi * corners * dx_m)
     n = np.geomspace(lo, hi, _FIT_POINTS)
-    target = iso8608_psd(n, surface)
-    basis = _stage_psd(n, dx_m, leak, poles) / target[:, None]
+    basis = _stage_psd(n, dx_m, leak, poles) / target(n)[:, None]
     var, _ = nnls(basis, np.ones(n.size))
     if not np.any(var > 0):
         raise ModelError("no ground model fits the field's spectrum")
     misfit = float(np.sqrt(np.mean((10.0 * np.log10(np.maximum(basis @ var, 1e-30))) ** 2)))
     keep = var > 0  # a stage the fit leaves at zero carries nothing: no state for it
-    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit)
+    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit, float(np.trapezoid(target(n), n)))
 
 
 def gauss_markov(error: WheelErrorParams, dx_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -279,7 +351,12 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     cell = {"wheel": int(round(machine.sensor_ahead_of_tine("wheel") / dx)),
             "ultrasonic": max(1, int(round(machine.sensor_ahead_of_tine("ultrasonic") / dx)) - lag_cells)}
     axle = (int(round((tp.tine_behind_rear_axle + tp.wheelbase) / dx)), int(round(tp.tine_behind_rear_axle / dx)))
-    n_ground = max([cell[s] for s in sensors if s in cell] + [axle[0]])
+    spectral = params.ground_model == "spectrum"
+    contact = (machine.tyres.contact_length_front, machine.tyres.contact_length_rear)
+    # a tyre's input: the line's ground near its axle, weighted by the tracks' coherence and the contact
+    # patch (the random walk: the cell under the axle), plus the track's own part d_i
+    kernels = [tyre_kernel(field.surface, c, dx, params) for c in contact]
+    n_ground = max([cell[s] for s in sensors if s in cell] + [axle[0] + kernels[0].size // 2])
     if preview_m is not None:
         n_ground = max(n_ground, int(math.ceil(preview_m / dx)))
     d = int(computation_delay)
@@ -287,13 +364,20 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     labels += [f"u_pending{i}" for i in range(d)]
     i_f, i_g0 = 8, 9
     i_u = i_g0 + n_ground + 1
-    shape = ground_shaping(field.surface, speed_m_s, dx, params)
-    slopes = [j for j, b in enumerate(shape.poles) if b > 0]  # a white stage (the random walk) needs no state
+    # the shaped processes: the ground entering at the front cell, the two tyres' track differences
+    shapes = [("ground", i_g0 + n_ground, ground_shaping(field.surface, speed_m_s, dx, params))]
+    shapes += [(f"track{j + 1}", 6 + j, track_shaping(field.surface, contact[j], dx, params)) for j in range(2)]
     i_s = i_u + d
-    labels += [f"ground_slope{j}" for j in range(len(slopes))]
+    slope_at, noise_at, n_slopes, n_noise = [], [], 0, 0
+    for name, _, shape in shapes:
+        slope_at.append(i_s + n_slopes)
+        noise_at.append(n_noise)
+        k = int(np.sum(shape.poles > 0))  # a white stage (the random walk) needs no state
+        labels += [f"{name}_slope{j}" for j in range(k)]
+        n_slopes, n_noise = n_slopes + k, n_noise + shape.poles.size
     wheel_error = params.wheel_error if "wheel" in sensors else None
     n_we = 0 if wheel_error is None else int(wheel_error.order)
-    i_we = i_s + len(slopes)
+    i_we = i_s + n_slopes
     labels += [f"wheel_error{j}" for j in range(n_we)]
     offsets = []
     if "imu" in sensors:
@@ -307,37 +391,38 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     ss = combined_state_space(machine.hitch_model(), machine.tractor_model())
     dyn = control.c2d(ss[:, [COMBINED_INPUTS.index(k) for k in _DYN]], dt, method="zoh")
     phi, gam = np.asarray(dyn.A), np.asarray(dyn.B)
-    a = shape.leak
+    a = math.exp(-dx / params.ground_leak_length)  # the soil force's leak
 
     A = np.zeros((n, n))
     B = np.zeros(n)
-    n_gs = shape.poles.size  # noises: the ground's stages, the two tracks, the soil force, the wheel's error
-    i_nd, i_nf = n_gs, n_gs + 2
-    Gw = np.zeros((n, n_gs + 3 + (1 if n_we else 0)))
+    i_nf = n_noise  # noises: the shaped processes' stages, the soil force, the wheel's error
+    Gw = np.zeros((n, n_noise + 1 + (1 if n_we else 0)))
     A[:6, :6] = phi
     for i in range(n_ground):  # the delay line moves one cell towards the tine per sample
         A[i_g0 + i, i_g0 + i + 1] = 1.0
-    i_front = i_g0 + n_ground
-    A[i_front, i_front] = a
-    for j in range(n_gs):  # G_N[k+1] = a G_N[k] + sum_j s_j[k+1],  s_j[k+1] = b_j s_j[k] + e_j
-        Gw[i_front, j] = 1.0
-    for k, j in enumerate(slopes):
-        A[i_s + k, i_s + k] = shape.poles[j]
-        A[i_front, i_s + k] = shape.poles[j]
-        Gw[i_s + k, j] = 1.0
-    a_d = math.exp(-dx / params.track_length)
-    for j in range(2):
-        A[6 + j, 6 + j] = a_d
-        Gw[6 + j, i_nd + j] = 1.0
-    W = np.diag(list(shape.step_var) + [params.track_sd**2 * (1 - a_d**2), params.track_sd**2 * (1 - a_d**2),
-                                        params.soil_force_walk**2 * dx] + ([1.0] if n_we else []))
+    stage_var = []
+    for (_, out, shape), i_sl, i_n in zip(shapes, slope_at, noise_at):
+        # out[k+1] = leak out[k] + sum_j s_j[k+1],  s_j[k+1] = b_j s_j[k] + e_j (a white stage: s_j = e_j)
+        A[out, out] = shape.leak
+        k = 0
+        for j, b in enumerate(shape.poles):
+            Gw[out, i_n + j] = 1.0
+            if b > 0:
+                A[i_sl + k, i_sl + k] = b
+                A[out, i_sl + k] = b
+                Gw[i_sl + k, i_n + j] = 1.0
+                k += 1
+        stage_var += list(shape.step_var)
+    W = np.diag(stage_var + [params.soil_force_walk**2 * dx] + ([1.0] if n_we else []))
     for j, (w, dw) in enumerate(((0, 1), (2, 3))):
-        # w_j = G_c + d_j, held over the sample at its start; w' the sample's mean rate (w[k+1] - w[k]) / dt
-        rows = [i_g0 + axle[j], 6 + j]
-        for r in rows:
-            A[:6, r] += gam[:, w]
-            A[:6] += np.outer(gam[:, dw], A[r] - np.eye(n)[r]) / dt
-            Gw[:6] += np.outer(gam[:, dw], Gw[r]) / dt
+        # w_j = the ground's mean over the contact patch + d_j, held over the sample at its start; w' the
+        # sample's mean rate (w[k+1] - w[k]) / dt
+        reach = kernels[j].size // 2
+        rows = [(i_g0 + axle[j] + m, kernels[j][m + reach]) for m in range(-reach, reach + 1)] + [(6 + j, 1.0)]
+        for r, weight in rows:
+            A[:6, r] += weight * gam[:, w]
+            A[:6] += weight * np.outer(gam[:, dw], A[r] - np.eye(n)[r]) / dt
+            Gw[:6] += weight * np.outer(gam[:, dw], Gw[r]) / dt
     A[:6, i_f] = gam[:, 4]
     A[i_f, i_f] = a
     Gw[i_f, i_nf] = 1.0
@@ -403,11 +488,13 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     # prior: machine at rest (hitch about nominal), ground cells about the set depth, growing ahead
     p0 = np.zeros(n)
     p0[0] = params.initial_hitch_sd**2
-    p0[6:8] = params.track_sd**2
+    for j, (_, _, shape) in enumerate(shapes[1:]):
+        p0[6 + j] = shape.variance if spectral else params.track_sd**2
     p0[i_f] = params.initial_force_sd**2
-    p0[i_g0 + 1:i_g0 + n_ground + 1] = params.initial_depth_sd**2 + shape.increment_variance(np.arange(1, n_ground + 1))
-    for k, j in enumerate(slopes):
-        p0[i_s + k] = shape.step_var[j] / (1.0 - shape.poles[j] ** 2)
+    p0[i_g0 + 1:i_g0 + n_ground + 1] = params.initial_depth_sd**2 + shapes[0][2].increment_variance(np.arange(1, n_ground + 1))
+    for (_, _, shape), i_sl in zip(shapes, slope_at):
+        slope = shape.poles > 0
+        p0[i_sl:i_sl + int(slope.sum())] = shape.step_var[slope] / (1.0 - shape.poles[slope] ** 2)
     if "imu" in sensors:
         imu = machine.frame_imu
         # the bias takes the start's static pitch too: it is set from the first reading (TineEstimator)

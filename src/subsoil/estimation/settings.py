@@ -49,8 +49,9 @@ class EstimationParams:
     ground_model: str = param("", choices=GROUND_MODELS, doc="the ground ahead: the field's ISO 8608 spectrum "
                                                              "by shaping stages, or a random walk matched at one frequency")
     ground_stages: int = param("1", ge=1, le=8, doc="first-order stages of the ground's slope (spectrum model)")
+    tyre_coherence_reach: float = param("m", gt=0, doc="ground either side of an axle that shares the tyre's track (spectrum model)")
     ground_match_frequency: float = param("Hz", gt=0, doc="the random-walk model matches the ISO 8608 PSD here")
-    ground_leak_length: float = param("m", gt=0, doc="length over which the ground model reverts to its mean")
+    ground_leak_length: float = param("m", gt=0, doc="length over which the soil force (and the random-walk ground) revert to their mean")
     track_sd: float = param("m", gt=0, doc="difference of a tyre's track from the tine's line")
     track_length: float = param("m", gt=0, doc="its correlation length along the pass")
     wheel_noise: float = param("m", gt=0, doc="wheel depth reading vs the soil the tine meets")

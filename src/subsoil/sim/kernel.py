@@ -146,6 +146,15 @@ def _kernel():
     return _KERNEL
 
 
+def _refreshes(clock: float, dt: float, period: float, steps: int) -> tuple[np.ndarray, float]:
+    """The ultrasonic's refresh flags over ``steps`` plant steps from ``clock``, and the clock after
+    (the arithmetic of :meth:`UltrasonicSensor.listen`, compiled with the kernel)."""
+    from ._kernel.loop import refreshes as compiled  # noqa: PLC0415
+
+    flags, after = compiled(float(clock), float(dt), float(period), int(steps))
+    return flags, float(after)
+
+
 def loaded() -> bool:
     """Whether the kernel has been compiled or loaded from its cache in this process."""
     return _KERNEL is not None and bool(getattr(_KERNEL, "signatures", ()))
@@ -221,19 +230,6 @@ def _noise(rng, count: int) -> tuple[np.ndarray, int]:
         return stream.span(count)
     parts = [rng.standard_normal((rng.batch, min(block, count - i))) for i in range(0, count, block)]
     return np.ascontiguousarray(np.concatenate(parts, axis=1)), 0
-
-
-def _refreshes(clock: float, dt: float, period: float, steps: int) -> tuple[np.ndarray, float]:
-    """The ultrasonic's refresh flags over ``steps`` plant steps from ``clock``, and the clock after
-    (the arithmetic of :meth:`UltrasonicSensor.listen`)."""
-    out = np.zeros(steps, np.int64)
-    edge = period - 1e-12 * period
-    for i in range(steps):
-        clock = clock + dt
-        if clock >= edge:
-            out[i] = 1
-            clock -= period
-    return out, clock
 
 
 def _row(a) -> np.ndarray:

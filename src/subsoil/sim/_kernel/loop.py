@@ -12,7 +12,7 @@ from numba import njit, prange
 
 from ...plant.draught import CM_PER_M, N_PER_KN
 
-__all__ = ["steps_kernel"]
+__all__ = ["refreshes", "steps_kernel"]
 
 
 @njit(cache=True, nogil=True)
@@ -23,6 +23,20 @@ def clip(x, lo, hi):
     if x > hi:
         return hi
     return x
+
+
+@njit(cache=True, nogil=True)
+def refreshes(clock, dt, period, steps):
+    # the ultrasonic's refresh flags over `steps` plant steps from `clock`, and the clock after
+    # (UltrasonicSensor.listen's arithmetic)
+    out = np.zeros(steps, np.int64)
+    edge = period - 1e-12 * period
+    for i in range(steps):
+        clock = clock + dt
+        if clock >= edge:
+            out[i] = 1
+            clock -= period
+    return out, clock
 
 
 @njit(cache=True, nogil=True, parallel=True)

@@ -10,8 +10,10 @@ what ``subsoil trial`` runs). The estimator's inputs are the valve command and t
 "no IMU" leaves the IMU out, "with the ultrasonic" adds it (gated). Ranges are medians over the fields
 after the settling time, of the true depth ("true"), of the wheel's reading ("measured") and of the true
 depth below 1.1 Hz ("true < 1.1 Hz"). A point is (mean square tool speed from the hitch's position,
-variance of the true depth) averaged over the fields; "curve" is the LQG curve's variance at that
-activity (the preset's inputs), "ceiling" the full-information preview limit's. For every estimator:
+variance of the true depth) averaged over the fields; "curve" is the LQG curve's sd at that
+activity (the preset's inputs) and, in brackets, the point's sd over it; "ceiling" the same for the
+full-information preview limit. Both are on the estimator's model of the field (its ground with the
+field's spectrum); a point more active than the curve's most active end is set against that end. For every estimator:
 how many of its 95 % intervals hold the true depth, its error's sd against the sd it reports, and the
 share of fields whose wheel innovations pass a Ljung-Box test at 1 % (20 lags), with their standard
 deviation (1 if the filter's variance is right) and lag-1 autocorrelation (0 if white).
@@ -99,6 +101,17 @@ def honesty(res, loop, k0: int, k1: int) -> dict:
             "nu_sd": float(np.nanstd(nu)), "nu_lag1": float(np.nanmean(nu0[1:] * nu0[:-1]) / np.nanmean(nu0**2))}
 
 
+def curve_cell(speeds, variances, r) -> str:
+    """A curve's depth sd (mm) at the point's activity and the point's sd over it; beyond the curve's
+    most active end (the model's LQG is never that active), the end's sd and the ratio to it."""
+    order = np.argsort(speeds)
+    lx, ly = np.log(speeds[order]), np.log(variances[order])
+    x = np.log(r["speed_ms"])
+    where = "" if lx[0] <= x <= lx[-1] else ("beyond its end: " if x > lx[-1] else "below its end: ")
+    sd = np.sqrt(np.exp(np.interp(x, lx, ly)))
+    return f"{where}{1e3 * sd:.2f} ({np.sqrt(r['var']) / sd:.2f})"
+
+
 def identify(machine, settings, trials, runs: int, seed: int) -> None:
     """The wheel's error on each field under PIDF on the wheel, fitted (the preset's [wheel_error.*])."""
     for name in ("field-a", "field-b"):
@@ -157,12 +170,8 @@ def main() -> None:
         for label, kind, sensors in configs:
             r = run_config(machine, settings, est, field, trial.speed_m_s, trial.length_m, kind, sensors,
                            runs=args.runs, seed=seed)
-            cells = []
-            for at in (curve.lqg_at, curve.ceiling_at):
-                try:
-                    cells.append(f"{1e3 * np.sqrt(at(r['speed_ms'])):.1f}")
-                except ValueError:
-                    cells.append("outside")
+            cells = [curve_cell(speeds, variances, r) for speeds, variances in
+                     ((curve.lqg_speed_ms, curve.lqg_depth_var), (curve.ceiling_speed_ms, curve.ceiling_depth_var))]
             extra = (f"{100 * r['coverage']:.0f} %, {1e3 * r['error_sd']:.2f} / {1e3 * r['reported_sd']:.2f}, "
                      f"{100 * r['white']:.0f} % (sd {r['nu_sd']:.2f}, lag 1 {r['nu_lag1']:.2f})"
                      if "coverage" in r else "-")

@@ -10,9 +10,13 @@ point; above the curve it wastes valve or depth). The same sweep with the state 
 exactly for ``preview_horizon`` seconds ahead (full information) is the ceiling of preview: what any
 amount of sensing ahead could give, the non-causal limit as the horizon grows.
 
-Both curves are on the estimator's model (its random-walk ground matched to the field's ISO 8608 PSD
-at the hitch's band): a controller's point from the twin sits on the model's curve only as far as the
-model's ground is the twin's.
+Both curves are on the estimator's model (:mod:`subsoil.estimation.model`: with ``ground_model =
+"spectrum"`` its ground follows the field's ISO 8608 spectrum over the field's band and the tyres read
+it through the field's tyre coherence, as the twin draws its fields; the wheel's error as identified
+on the field when the settings are loaded for it): a controller's point from the twin sits on the
+model's curve only as far as the model is the twin. Where the twin holds more than the model (the
+pendulum wheel's own dynamics, the rear tyre in the front one's track, the soil force's dependence on
+depth) a point may lie above the curve, or be more active than any LQG on the model.
 """
 
 from __future__ import annotations

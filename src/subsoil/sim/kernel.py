@@ -23,6 +23,17 @@ sums only by reassociation, ~1e-16 relative):
   own controller as in :class:`~subsoil.sim.bank.ControllerBank`;
 - the computation delay and the recording at the output rate.
 
+Both cores. The fields are independent but for one thing, so the loop runs field by field over a
+stretch of control samples (numba ``prange`` over the fields, on as many threads as pay:
+:func:`set_threads`), each field's arithmetic the same whichever thread runs it, so the numbers do not
+depend on the threads. The one thing: at a plant step where any wheel of the batch hangs from its arm's
+stop, the reference re-tests every wheel's contact with a 1e-12 m tolerance, which changes a field's
+contact only if its wheel is within 1e-12 m above the ground. A stretch is run taking the batch's
+hanging steps as given (none, at first); a field that meets such a near step records it, and if any
+of those steps' hanging differs from what was taken, the stretch is run again from its start with the
+hanging steps found (:func:`run_compiled`). Each run settles at least the first step that differed, so
+this ends, with the numbers of the batch stepped together.
+
 Random numbers. Every field's noise comes from its own stream (:class:`~subsoil.sim.rng.BatchRNG`):
 per plant step one LVDT draw, then one ultrasonic draw at a refresh, the order the reference takes
 them in. The draws of a stretch of steps are taken from the stream before the stretch is run (in
@@ -47,7 +58,7 @@ from ..plant.soil import soil_draught_model
 from .bank import ControllerBank
 
 
-__all__ = ["AVAILABLE", "CHANNELS", "KernelPlan", "cached", "loaded", "plan", "run_compiled", "stays_on_surface",
+__all__ = ["AVAILABLE", "CHANNELS", "FIELDS_PER_THREAD", "KernelPlan", "cached", "loaded", "plan", "run_compiled", "set_threads", "stays_on_surface",
            "worth_it"]
 
 #: numba is a dependency; without it (a broken install) the reference still runs
@@ -163,12 +174,15 @@ def loaded() -> bool:
 # What a pass costs either way, in CPU seconds on one core of the development machine (measured by
 # benchmarks/sim_throughput.py; benchmarks/README.md, "Kernel or reference"): the reference pays per
 # control sample and per plant step of one field, the kernel per plant step after importing numba and
-# loading its cached machine code once per process, or compiling it when there is no cache yet.
+# loading its cached machine code once per process, or compiling it when there is no cache yet. The
+# kernel is compiled for both cores (numba's parfor over the fields), which costs about twice the
+# compile and a little more to load than the one-core loop did (0.5 s, 6 s), measured in fresh
+# processes with an empty and a filled cache.
 REFERENCE_S_PER_SAMPLE = 3e-4
 REFERENCE_S_PER_STEP = 4.6e-6
 KERNEL_S_PER_STEP = 1.5e-7
-KERNEL_LOAD_S = 0.5
-KERNEL_COMPILE_S = 6.0
+KERNEL_LOAD_S = 0.6
+KERNEL_COMPILE_S = 13.0
 #: Fields a thread is given at least: below it the threads' start and join cost more than they save.
 FIELDS_PER_THREAD = 32
 

@@ -58,8 +58,8 @@ from ..plant.soil import soil_draught_model
 from .bank import ControllerBank
 
 
-__all__ = ["AVAILABLE", "CHANNELS", "FIELDS_PER_THREAD", "KernelPlan", "cached", "loaded", "plan", "run_compiled", "set_threads", "stays_on_surface",
-           "worth_it"]
+__all__ = ["AVAILABLE", "CHANNELS", "FIELDS_PER_THREAD", "KernelPlan", "cached", "loaded", "plan", "run_compiled",
+           "set_threads", "stays_on_surface", "worth_it"]
 
 #: numba is a dependency; without it (a broken install) the reference still runs
 AVAILABLE = importlib.util.find_spec("numba") is not None

@@ -16,7 +16,7 @@ from subsoil.cli import main  # noqa: E402
 from subsoil.machine import load_machine  # noqa: E402
 from subsoil.prescription.follow import load_follower  # noqa: E402
 from subsoil.runlog import RunLogReader  # noqa: E402
-from subsoil.runlog.gnss import parse_fixes, place_cycles, utm_crs  # noqa: E402
+from subsoil.runlog.gnss import parse_nmea, place_cycles, utm_crs  # noqa: E402
 
 BAND = (10.0, 20.0)  # m north of the sim's origin: a compacted band across the pass
 
@@ -73,7 +73,7 @@ def test_run_follows_the_prescription_on_the_twin(capsys, rx, tmp_path):
     with RunLogReader(log) as r:
         cyc = r.cycles(["t_s", "setpoint_depth_m", "depth_measured_m", "command_v", "term_p_v", "term_i_v",
                         "term_d_v", "term_ff_v"])
-        placed = place_cycles(cyc["t_s"], parse_fixes(r.nmea()))
+        placed = place_cycles(cyc["t_s"], parse_nmea(r.nmea()))
     north = placed["northing_m"] - origin_utm()[1]
     sp = cyc["setpoint_depth_m"][placed["index"]]
     inside = (north > BAND[0] + 0.2) & (north < BAND[1] - 0.2)  # GNSS noise 2 cm, a cycle's travel 5 cm

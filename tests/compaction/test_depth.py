@@ -99,7 +99,7 @@ def test_gnss_speed_from_the_fixes_positions_when_rmc_has_none():
     # a CSV log's fixes carry no RMC speed: 1.2 m/s north-east at 5 Hz, from the positions alone
     from subsoil.compaction.depth import fix_speed_m_s
     from subsoil.compaction.georef import from_utm, to_utm, utm_crs
-    from subsoil.compaction.nmea import GnssFixes
+    from subsoil.runlog.gnss import GnssFixes
 
     crs = utm_crs(50.86, 4.68)
     e0, n0 = to_utm(50.86, 4.68, crs)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from subsoil.compaction.georef import from_utm, place_tine, to_utm, track_heading_deg, utm_crs
-from subsoil.compaction.nmea import GnssFixes
+from subsoil.runlog.gnss import GnssFixes
 
 
 def _fixes(t, e, n, crs):

@@ -6,7 +6,8 @@ import numpy as np
 import pynmea2
 import pytest
 
-from subsoil.compaction.nmea import format_gga, format_rmc, parse_nmea
+from subsoil.compaction.nmea import format_gga, format_rmc
+from subsoil.runlog.gnss import parse_nmea
 
 WHEN = dt.datetime(2004, 5, 4, 10, 0, 1, 230000, tzinfo=dt.timezone.utc)
 

@@ -8,7 +8,7 @@ from compaction_helpers import small_settings
 from subsoil.compaction.georef import to_utm, utm_crs
 from subsoil.compaction.mapping import map_samples
 from subsoil.compaction.model import load_draught_model
-from subsoil.compaction.nmea import parse_nmea
+from subsoil.runlog.gnss import parse_nmea
 from subsoil.compaction.process import CompactionLog, process_log, read_log
 from subsoil.compaction.survey import (drive_lines, gnss_fixes, realise_truth, records_as_log, simulate_records,
                                        write_survey_log)

@@ -115,7 +115,7 @@ def test_sim_gnss_fixes_follow_the_pass():
     import datetime as dt
 
     from subsoil.hardware.sim import SimGnss
-    from subsoil.runlog.gnss import parse_fixes, place_cycles
+    from subsoil.runlog.gnss import parse_nmea, place_cycles
 
     s = RT.sim
     gnss = SimGnss(s, dt.datetime(2026, 4, 20, 10, 0, tzinfo=dt.timezone.utc), 0.5, 0)
@@ -123,7 +123,7 @@ def test_sim_gnss_fixes_follow_the_pass():
     for k in range(301):  # 10 s of cycles at 30 Hz
         t = k / RATE
         rows += [(t, line) for line in gnss.sentences(t, lambda tt: 0.5 * tt)]
-    fixes = parse_fixes(rows)
+    fixes = parse_nmea(rows)
     assert len(fixes) == int(10 * s.gnss_rate) + 1  # GGA at 10 Hz, t = 0 included
     placed = place_cycles(fixes.t_s, fixes)
     e, n = placed["easting_m"] - placed["easting_m"][0], placed["northing_m"] - placed["northing_m"][0]

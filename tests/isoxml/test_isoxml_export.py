@@ -23,7 +23,7 @@ from compaction_helpers import small_survey_log  # noqa: E402
 from subsoil.cli import main  # noqa: E402
 from subsoil.isoxml import ddi, read_taskdata  # noqa: E402
 from subsoil.isoxml.schema import schema  # noqa: E402
-from subsoil.runlog import RunLogReader, RunLogWriter, parse_fixes, place_cycles  # noqa: E402
+from subsoil.runlog import RunLogReader, RunLogWriter, parse_nmea, place_cycles  # noqa: E402
 
 LAT0, LON0 = 50.8640, 4.6790  # Heverlee, Belgium: UTM zone 31N
 UTM = "EPSG:32631"
@@ -96,7 +96,7 @@ def test_log_export_reimports_to_the_same_points_and_values(lanes, tmp_path, cap
 
     with RunLogReader(lanes) as r:
         cycles, nmea = r.cycles(), r.nmea()
-    placed = place_cycles(cycles["t_s"], parse_fixes(nmea))
+    placed = place_cycles(cycles["t_s"], parse_nmea(nmea))
     keep = placed["index"]
     td = read_taskdata(folder)
     log = td.timelogs[0]
@@ -275,7 +275,7 @@ def test_a_bad_boundary_is_one_line_and_exit_2(lanes, tmp_path, capsys, case, me
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("subsoil log: error: ")
     with RunLogReader(lanes) as r:
-        n = place_cycles(r.cycles()["t_s"], parse_fixes(r.nmea()))["index"].size
+        n = place_cycles(r.cycles()["t_s"], parse_nmea(r.nmea()))["index"].size
     assert message.format(n=n) in err
     assert not (out / "TASKDATA").exists()
 

@@ -119,16 +119,16 @@ def test_fixes_skip_invalid_and_fall_back_to_rmc():
     from subsoil.compaction.nmea import format_rmc
     import datetime as dt
 
-    from subsoil.runlog import parse_fixes
+    from subsoil.runlog import parse_nmea
 
     when = dt.datetime(2026, 4, 20, 10, 0, tzinfo=dt.timezone.utc)
     rows = [(0.0, gga(LAT0, LON0, quality=0)), (0.1, "not nmea"), (0.2, gga(LAT0, LON0 + 1e-5))]
-    fixes = parse_fixes(rows)
+    fixes = parse_nmea(rows)
     assert len(fixes) == 1 and fixes.quality[0] == 4  # the no-fix GGA and the junk are skipped
     rmc_only = [(0.0, format_rmc(when, LAT0, LON0, speed_m_s=0.5, course_deg=0.0)),
                 (0.1, format_rmc(when, LAT0 + 1e-6, LON0, speed_m_s=0.5, course_deg=0.0))]
-    fixes = parse_fixes(rmc_only)
+    fixes = parse_nmea(rmc_only)
     assert len(fixes) == 2 and fixes.lat_deg[1] == pytest.approx(LAT0 + 1e-6, abs=1e-9)
     with pytest.raises(DataError, match="fewer than two valid NMEA GGA/RMC fixes"):
         from subsoil.runlog import place_cycles
-        place_cycles(np.array([0.0]), parse_fixes(rows))
+        place_cycles(np.array([0.0]), parse_nmea(rows))

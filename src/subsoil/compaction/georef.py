@@ -24,7 +24,7 @@ from pyproj.aoi import AreaOfInterest
 from pyproj.database import query_utm_crs_info
 
 from ..errors import DataError
-from .nmea import GnssFixes
+from ..runlog.gnss import GnssFixes
 
 __all__ = ["utm_crs", "to_utm", "from_utm", "track_heading_deg", "Placement", "place_tine"]
 

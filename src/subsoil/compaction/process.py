@@ -43,7 +43,7 @@ from .clean import gate_mask, thin_windows, trim_mask, window_means
 from .depth import fix_speed_m_s, median_window_samples, running_median_depth, track_distance, track_ids
 from .georef import from_utm, place_tine
 from .model import N_PER_KN, DraughtModel
-from .nmea import GnssFixes, NmeaCounts, parse_nmea
+from ..runlog.gnss import GnssFixes, NmeaCounts, parse_nmea
 from .settings import ProcessingParams
 
 __all__ = ["CSV_REQUIRED", "CSV_OPTIONAL", "CompactionLog", "read_log", "Samples", "process_log",

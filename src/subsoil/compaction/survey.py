@@ -44,7 +44,8 @@ from ..errors import DataError
 from ..plant.soil import SoilParams, draught_n, realise_soil_grid
 from ..sensors.imu import draw_frame_imu_errors
 from .georef import from_utm, to_utm, utm_crs
-from .nmea import KNOTS_PER_M_S, GnssFixes, NmeaCounts, format_gga, format_rmc
+from ..runlog.gnss import KNOTS_PER_M_S, GnssFixes, NmeaCounts
+from .nmea import format_gga, format_rmc
 from .settings import read_compaction_preset
 
 _RTK_FIXED = 4  # GGA fix quality of the simulated receiver (NMEA 0183: RTK fixed integer)
@@ -509,7 +510,7 @@ def _degrees_as_written(deg: np.ndarray) -> np.ndarray:
 def gnss_fixes(rec: SurveyRecords) -> GnssFixes:
     """The fixes a parser reads from the records' GGA and RMC sentences, without formatting them.
 
-    Equal, number for number, to :func:`~subsoil.compaction.nmea.parse_nmea` of :meth:`SurveyRecords.nmea`
+    Equal, number for number, to :func:`~subsoil.runlog.gnss.parse_nmea` of :meth:`SurveyRecords.nmea`
     (a test holds them so); about 20 times quicker.
     """
     g = rec.gnss

@@ -17,7 +17,7 @@ sample out. It is the live reading of one sample, without the map's running medi
 outlier trim: the map made afterwards is the survey's result.
 
 The track is the GNSS antenna's, from the GGA sentences the frames carry (parsed by
-:func:`~subsoil.compaction.nmea.parse_nmea`), in metres east and north of the first fix in its UTM zone,
+:func:`~subsoil.runlog.gnss.parse_nmea`), in metres east and north of the first fix in its UTM zone,
 a point kept every ``track_spacing`` metres and coloured by the bulk density of its cycle.
 """
 
@@ -199,7 +199,7 @@ class DisplayFeed:
         }
 
     def _fix(self, c: Sample) -> dict:
-        from ..compaction.nmea import FIX_QUALITY  # noqa: PLC0415
+        from ..runlog.gnss import FIX_QUALITY  # noqa: PLC0415
 
         if self._last_fix is None:
             q = c.gnss_fix_quality  # a sensor source reports it without passing the sentences on
@@ -214,7 +214,7 @@ class DisplayFeed:
         return {"quality": q, "label": label, "age_s": _num(age)}
 
     def _extend_track(self, batch: list[Sample], rho) -> dict | None:
-        from ..compaction.nmea import parse_nmea  # noqa: PLC0415
+        from ..runlog.gnss import parse_nmea  # noqa: PLC0415
 
         rows = [(c.t_s, s) for c in batch for s in c.nmea]
         if not rows:

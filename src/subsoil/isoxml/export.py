@@ -41,7 +41,7 @@ import shapely
 from pyproj import CRS, Transformer
 
 from ..errors import DataError
-from ..runlog.gnss import parse_fixes, place_cycles
+from ..runlog.gnss import parse_nmea, place_cycles
 from ..runlog.reader import RunLogReader
 from .geometry import to_wgs84
 from .model import Grid, TaskData, TimeLog
@@ -177,7 +177,7 @@ def write_log_taskdata(out: str | Path, cycles: dict, nmea: list, meta: dict, *,
 
     Raises :class:`DataError` (:data:`NO_FIXES`) for a log without GNSS fixes.
     """
-    fixes = parse_fixes(nmea)
+    fixes = parse_nmea(nmea)
     if len(fixes) < 2:
         raise DataError(f"{where}: {NO_FIXES}")
     start = _start_time(meta, where)
@@ -188,9 +188,9 @@ def write_log_taskdata(out: str | Path, cycles: dict, nmea: list, meta: dict, *,
     t = np.asarray(cycles["t_s"], float)[keep]
     last_fix = np.clip(np.searchsorted(fixes.t_s, t, side="right") - 1, 0, len(fixes) - 1)
     status = np.where(fixes.quality[last_fix] == _RMC_ONLY, _GNSS_FIX, fixes.quality[last_fix])
-    up = np.interp(t, fixes.t_s, fixes.alt_m) if np.isfinite(fixes.alt_m).all() else None
+    up = np.interp(t, fixes.t_s, fixes.altitude_m) if np.isfinite(fixes.altitude_m).all() else None
     hdop = fixes.hdop[last_fix] if np.isfinite(fixes.hdop).all() else None
-    satellites = fixes.satellites[last_fix] if (fixes.satellites >= 0).all() else None
+    satellites = fixes.satellites[last_fix].astype(int) if np.isfinite(fixes.satellites).all() else None
     values = _values({c: np.asarray(v)[keep] for c, v in cycles.items() if c not in ("mode", "fault")}, LOG_VALUES)
     log = TimeLog(_times(start, t), placed["lat_deg"], placed["lon_deg"], up, status, values, hdop, satellites)
     boundary = _boundary(boundary, placed["easting_m"], placed["northing_m"], placed["crs"], where)

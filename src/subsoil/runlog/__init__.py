@@ -7,10 +7,10 @@
 """
 
 from .export import FORMATS, export_log
-from .gnss import Fixes, parse_fixes, place_cycles
+from .gnss import GnssFixes, parse_nmea, place_cycles
 from .reader import RunLogReader
 from .schema import CYCLE_COLUMNS, MODES, SCHEMA_VERSION
 from .writer import MAX_COMMIT_INTERVAL_S, RunLogWriter
 
 __all__ = ["RunLogWriter", "RunLogReader", "export_log", "FORMATS", "CYCLE_COLUMNS", "MODES", "SCHEMA_VERSION",
-           "MAX_COMMIT_INTERVAL_S", "Fixes", "parse_fixes", "place_cycles"]
+           "MAX_COMMIT_INTERVAL_S", "GnssFixes", "parse_nmea", "place_cycles"]

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
-from .gnss import parse_fixes, place_cycles
+from .gnss import parse_nmea, place_cycles
 from .reader import RunLogReader
 from .schema import CYCLE_COLUMNS, CYCLE_TEXT
 
@@ -120,7 +120,7 @@ def _write_gpkg(out: Path, cycles: dict[str, np.ndarray], nmea: list) -> dict:
     if not nmea:
         raise DataError("run log has no GNSS (no NMEA sentences): cannot write a GeoPackage; "
                         "export csv or parquet instead")
-    placed = place_cycles(cycles["t_s"], parse_fixes(nmea))
+    placed = place_cycles(cycles["t_s"], parse_nmea(nmea))
     keep = placed["index"]
     if keep.size == 0:
         raise DataError("run log has no cycles inside the GNSS time span: nothing to place on the map")

@@ -261,7 +261,7 @@ def format_vtg(speed_m_s: float, course_deg: float, *, talker: str = "GN", mode:
     """One VTG sentence (with checksum): true course and speed over ground in knots and km/h."""
     import pynmea2  # noqa: PLC0415
 
-    from ...compaction.nmea import KNOTS_PER_M_S  # noqa: PLC0415
+    from ...runlog.gnss import KNOTS_PER_M_S  # noqa: PLC0415
 
     msg = pynmea2.VTG(talker, "VTG", (f"{course_deg % 360.0:.2f}", "T", "", "M", f"{speed_m_s * KNOTS_PER_M_S:.3f}",
                                       "N", f"{speed_m_s * 3.6:.3f}", "K", mode))

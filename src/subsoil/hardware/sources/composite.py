@@ -29,7 +29,7 @@ import math
 import time
 from collections.abc import Callable
 
-from ...compaction.nmea import FIX_QUALITY
+from ...runlog.gnss import FIX_QUALITY
 from ..backend import SensorFrame
 from .reading import Reading
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import pynmea2
 
-from ...compaction.nmea import KNOTS_PER_M_S
+from ...runlog.gnss import KNOTS_PER_M_S
 from ...errors import HardwareError
 from .reading import Reading
 

@@ -286,3 +286,23 @@ def test_a_boundary_is_refused_for_the_log_s_own_formats(lanes, tmp_path, capsys
     assert capsys.readouterr().err == ("subsoil log: error: --boundary is for --format isoxml (a partfield's outline), "
                                        "not csv\n")
     assert not (tmp_path / "a.csv").exists()
+
+
+def test_map_isoxml_takes_the_field_s_boundary(tmp_path, capsys):
+    small_survey_log(tmp_path / "run.sqlite")
+    with RunLogReader(tmp_path / "run.sqlite") as r:
+        fixes = parse_nmea(r.nmea())
+    field = shapely.box(fixes.lon_deg.min() - 1e-4, fixes.lat_deg.min() - 1e-4, fixes.lon_deg.max() + 1e-4,
+                        fixes.lat_deg.max() + 1e-4)
+    path = _vector(tmp_path / "field.gpkg", [field], "EPSG:4326")
+    assert main(["map", str(tmp_path / "run.sqlite"), "--out", str(tmp_path / "m"), "--resolution", "2",
+                 "--isoxml", str(tmp_path / "iso"), "--boundary", str(path)]) == 0
+    capsys.readouterr()
+    td = read_taskdata(tmp_path / "iso" / "TASKDATA")
+    assert td.boundary.hausdorff_distance(field) < 1e-9  # degrees, as written to 9 decimals
+
+
+def test_map_boundary_without_isoxml_is_refused(tmp_path, capsys):
+    assert main(["map", str(tmp_path / "run.sqlite"), "--boundary", "field.gpkg"]) == 2
+    assert capsys.readouterr().err == ("subsoil map: error: --boundary is the TaskData's partfield outline: give it "
+                                       "with --isoxml DIR\n")

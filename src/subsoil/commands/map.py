@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..errors import ConfigError
 from ._common import add_json, emit, memory_limit_bytes, progress
 
 if TYPE_CHECKING:  # the library is imported when the command runs, not at start-up
@@ -33,6 +34,9 @@ def register(sub) -> None:
     p.add_argument("--isoxml", default=None, metavar="DIR",
                    help="also write the map as ISO 11783-10 TaskData in DIR/TASKDATA/ (a type-2 grid of bulk density, "
                         "the samples as a time log, the surveyed area as the partfield boundary)")
+    p.add_argument("--boundary", default=None, metavar="FILE",
+                   help="with --isoxml: the field's boundary (a polygon layer: GeoPackage, shapefile, GeoJSON) as the "
+                        "partfield's outline instead of the surveyed area")
     p.add_argument("--ignore-depth", action="store_true",
                    help="assume the set depth instead of the measured one (to see what depth costs)")
     add_json(p)
@@ -112,19 +116,24 @@ def run(args) -> int:
     model = load_model_arg(args.model)
     cores = read_cores(args.cores) if args.cores else None
     out = Path(args.out) if args.out else log.with_name(f"{log.stem}-map")
-    data = log
+    data, boundary = log, None
+    if args.boundary and not args.isoxml:
+        raise ConfigError("--boundary is the TaskData's partfield outline: give it with --isoxml DIR")
     if args.isoxml:
         from ..compaction.process import read_log  # noqa: PLC0415 (start-up: the library when the command runs)
         from ..isoxml.export import check_taskdata_out, write_map_taskdata  # noqa: PLC0415 (lxml only with --isoxml)
+        from ..isoxml.geometry import read_boundary  # noqa: PLC0415
 
         check_taskdata_out(args.isoxml)  # before the work
+        boundary = read_boundary(args.boundary) if args.boundary else None
         data = read_log(log)  # read once: the TaskData's time log needs the log's start time
     result = make_map(data, model, settings, out_dir=out, reference_depth_m=args.reference_depth,
                       resolution_m=args.resolution, depth_source="setpoint" if args.ignore_depth else "measured",
                       depth_offset_m=args.depth_offset, cores=cores, max_bytes=memory_limit_bytes())
     summary = result.summary()
     if args.isoxml:
-        iso = write_map_taskdata(args.isoxml, result.samples, result.grid, meta=data.meta, where=str(log))
+        iso = write_map_taskdata(args.isoxml, result.samples, result.grid, meta=data.meta, where=str(log),
+                                 boundary=boundary)
         summary["outputs"]["isoxml"] = iso["taskdata"]
         summary["isoxml"] = iso
     for w in summary["warnings"]:

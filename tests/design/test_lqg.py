@@ -137,3 +137,65 @@ def test_design_command_lqg(tmp_path, capsys):
     assert main(["design", "--controller", "lqg", "--sensors", "hitch,imu"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         "subsoil design: error: the tine's depth is not observable without a depth sensor: give the wheel or the ultrasonic")
+
+
+def test_design_command_lqg_models_the_wheel_error_identified_on_the_field(tmp_path, capsys):
+    out = tmp_path / "lqg.json"
+    assert main(["design", "--controller", "lqg", "--field", "field-b", "--speed", "1.6667", "--fs", "10",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    from subsoil.controllers.factory import load_controller
+
+    c = load_controller(out)
+    # the preset's inputs by default (what the trial's LQG reads), with field B's two Gauss-Markov lags
+    assert c.model.sensors == tuple(load_estimation().inputs)
+    assert [s for s in c.model.labels if s.startswith("wheel_error")] == ["wheel_error0", "wheel_error1"]
+    wheel = load_estimation(field="field-b").wheel_error
+    assert c.model.rows["wheel"][0].r == pytest.approx(wheel.white_sd**2, rel=1e-12)
+    assert f"wheel error as identified on field-b: {1e3 * wheel.sd:.2f} mm over 2 x {wheel.length:g} m lags" in text
+    # a field the preset holds no table for: the white wheel noise, no error state
+    assert main(["design", "--controller", "lqg", "--field", "asphalt", "--speed", "1.6667", "--fs", "10",
+                 "--out", str(out)]) == 0
+    c = load_controller(out)
+    assert not [s for s in c.model.labels if s.startswith("wheel_error")]
+    assert c.model.rows["wheel"][0].r == pytest.approx(load_estimation().wheel_noise**2, rel=1e-12)
+
+
+def test_design_command_lqg_weight_out_of_reach_is_one_line_exit_2(capsys):
+    assert main(["design", "--controller", "lqg", "--field", "field-b", "--speed", "1.6667", "--fs", "10",
+                 "--speed-weight", "1e300"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("subsoil design: error: speed weight 1e+300 s^2 (integral weight 0.25 1/s^2): "
+                              "no LQR gain for input weight 1e-07")
+    assert not any("Warning" in line for line in err)
+    assert main(["design", "--controller", "lqg", "--speed-weight", "0"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "subsoil design: error: the speed weight must be a positive number of s^2, got 0.0")
+
+
+def test_a_gain_that_leaves_the_loop_unstable_is_refused(monkeypatch):
+    # a Riccati solution lost to round-off (here: none at all) gives a gain that does not stabilise
+    import subsoil.design.lqg as lqg_module
+
+    monkeypatch.setattr(lqg_module, "solve_discrete_are", lambda A, B, Q, R: np.zeros_like(A))
+    with pytest.raises(ModelError, match=r"^input weight 1 leaves the loop unstable \(spectral radius 1\.200000\)$"):
+        lqr_gain(np.diag([1.2, 0.5]), np.array([0.0, 1.0]), np.eye(2), 1.0)
+
+
+def test_doubling_solves_the_filter_riccati_equation_as_scipy_does():
+    from scipy.linalg import solve_discrete_are
+
+    from subsoil.design.lqg import _dynamic, doubling_dare
+
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((6, 6))
+    A *= 1.3 / np.max(np.abs(np.linalg.eigvals(A)))  # an unstable mode the input reaches
+    B, Q, R = rng.standard_normal((6, 2)), np.eye(6), np.diag([0.5, 2.0])
+    np.testing.assert_allclose(doubling_dare(A, B, Q, R), solve_discrete_are(A, B, Q, R), rtol=1e-9, atol=1e-9)
+    model = _model_b()  # the filter's equation: slow ground modes, millimetre noises
+    A, _, G, _ = _dynamic(model)
+    C = np.array([r.c[model.dynamic] for rs in model.rows.values() for r in rs])
+    R = np.diag([r.r for rs in model.rows.values() for r in rs])
+    P = doubling_dare(A.T, C.T, G @ model.W @ G.T, R)
+    np.testing.assert_allclose(P, solve_discrete_are(A.T, C.T, G @ model.W @ G.T, R), rtol=1e-5,
+                               atol=1e-6 * np.abs(P).max())

@@ -33,9 +33,10 @@ def register(sub) -> None:
     lqg = p.add_argument_group("lqg", "LQG with preview (--controller lqg): designed for a field and a speed")
     lqg.add_argument("--field", default="field-a", metavar="NAME|FILE", help="field preset (default field-a)")
     lqg.add_argument("--speed", type=float, default=0.5, metavar="M/S", help="pass speed, m/s (default 0.5)")
-    lqg.add_argument("--sensors", default="wheel", metavar="LIST",
+    lqg.add_argument("--sensors", metavar="LIST",
                      help="estimator inputs besides the valve command, comma-separated from wheel, ultrasonic, "
-                          "hitch, imu, gnss (default wheel: what 'subsoil trial' gives a controller)")
+                          "hitch, imu, gnss (default: the estimation preset's inputs, what 'subsoil trial "
+                          "--controller lqg' reads)")
     lqg.add_argument("--speed-weight", type=float, metavar="S2",
                      help="weight of the tool speed in the cost, s^2 (default: the estimation preset's)")
     lqg.add_argument("--target-activity", type=float, metavar="M2_S2",
@@ -93,6 +94,7 @@ def _run_lqg(args) -> int:
     from .. import lti  # noqa: PLC0415
     from ..machine import load_machine  # noqa: PLC0415
     from ..design.lqg import design_lqg  # noqa: PLC0415
+    from ..estimation.settings import load_estimation  # noqa: PLC0415
     from ..plant.field import load_field  # noqa: PLC0415
     from ..sim.settings import load_sim_settings  # noqa: PLC0415
 
@@ -103,17 +105,23 @@ def _run_lqg(args) -> int:
     check_outputs({"--preset": args.preset}, {"--out": args.out})
     machine, settings = load_machine(args.preset), load_sim_settings()
     progress(args, "designing lqg controller ...")
+    # the wheel's error as identified on this field (the preset's [wheel_error.<field>]), as the trial's LQG
+    estimation = load_estimation(field=args.field)
+    sensors = None if args.sensors is None else tuple(s.strip() for s in args.sensors.split(","))
     obj = design_lqg(machine, load_field(args.field), speed_m_s=args.speed,
                      fs=args.fs if args.fs is not None else settings.control_rate,
-                     setpoint_m=settings.setpoint_depth, sensors=tuple(s.strip() for s in args.sensors.split(",")),
+                     setpoint_m=settings.setpoint_depth, sensors=sensors,
                      computation_delay=settings.computation_delay, speed_weight=args.speed_weight,
-                     target_activity=args.target_activity)
+                     target_activity=args.target_activity, estimation=estimation)
     if args.out:
         lti.save_model(args.out, obj)
         progress(args, f"wrote {args.out}")
     pred = obj["predicted"]
+    wheel = estimation.wheel_error if "wheel" in obj["model"]["sensors"] else None
+    noise = ("" if wheel is None else f"wheel error as identified on {estimation.field}: {1e3 * wheel.sd:.2f} mm "
+             f"over {wheel.order} x {wheel.length:g} m lags\n")
     text = (f"controller: lqg  (fs {obj['fs']:g} Hz, {args.field} at {args.speed:g} m/s, sensors "
-            f"{', '.join(obj['model']['sensors'])})\n"
+            f"{', '.join(obj['model']['sensors'])})\n{noise}"
             f"weights: tool speed {obj['weights']['speed_s2']:.4g} s^2, depth integral {obj['weights']['integral_1_s2']:.4g} 1/s^2\n"
             f"predicted on the model: true depth sd {1e3 * pred['depth_sd_m']:.2f} mm, tool speed rms "
             f"{1e3 * pred['tool_speed_rms_m_s']:.1f} mm/s, estimate sd {1e3 * pred['estimate_sd_m']:.2f} mm")

@@ -38,6 +38,7 @@ a gain that does not stabilise the model (a Riccati solution lost to round-off) 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from scipy.linalg import LinAlgError, solve_discrete_are, solve_discrete_lyapunov
@@ -49,7 +50,7 @@ from ..estimation.settings import EstimationParams, LqgParams, load_estimation, 
 from ..machine import Machine
 from ..plant.field import FieldParams
 
-__all__ = ["lqr_gain", "lqg_gain", "lqg_statistics", "full_information_statistics", "design_lqg", "weight_for_activity"]
+__all__ = ["lqr_gain", "lqg_gain", "doubling_dare", "lqg_statistics", "full_information_statistics", "design_lqg", "weight_for_activity"]
 
 
 def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float) -> np.ndarray:
@@ -57,12 +58,15 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: float) -> np.ndarra
     if not (isinstance(R, (int, float)) and math.isfinite(R) and R > 0):
         raise SpecError(f"the input weight must be a positive number, got {R!r}")
     B = np.asarray(B, float).reshape(-1, 1)
-    try:
-        X = solve_discrete_are(A, B, Q, np.array([[R]]))
-    except (LinAlgError, ValueError) as exc:
-        raise ModelError(f"no LQR gain for input weight {R:g}: {exc}") from None
-    K = np.linalg.solve(B.T @ X @ B + R, B.T @ X @ A)
-    rho = float(np.max(np.abs(np.linalg.eigvals(A - B @ K))))
+    # a weight far out of scale makes the solver's arithmetic overflow: its warnings are the error's cause
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            X = solve_discrete_are(A, B, Q, np.array([[R]]))
+        except (LinAlgError, ValueError) as exc:
+            raise ModelError(f"no LQR gain for input weight {R:g}: {exc}") from None
+        K = np.linalg.solve(B.T @ X @ B + R, B.T @ X @ A)
+        rho = float(np.max(np.abs(np.linalg.eigvals(A - B @ K)))) if np.all(np.isfinite(K)) else math.inf
     if not np.all(np.isfinite(K)) or rho >= 1.0:
         raise ModelError(f"input weight {R:g} leaves the loop unstable (spectral radius {rho:.6f})")
     return K
@@ -108,7 +112,10 @@ def lqg_gain(model: TineModel, lqg: LqgParams, speed_weight: float | None = None
     integral, for the module's cost (``speed_weight`` default the preset's)."""
     rho = lqg.speed_weight if speed_weight is None else speed_weight
     A, B, _, Q, _, _ = _augmented(model, rho, lqg.integral_weight)
-    Ka = lqr_gain(A, B, Q, lqg.command_weight).ravel()
+    try:
+        Ka = lqr_gain(A, B, Q, lqg.command_weight).ravel()
+    except ModelError as exc:  # the weights the user chose, not only the command's
+        raise ModelError(f"speed weight {rho:g} s^2 (integral weight {lqg.integral_weight:g} 1/s^2): {exc}") from None
     K = np.zeros(model.n)
     K[model.dynamic] = Ka[:-1]
     return K, float(Ka[-1])
@@ -122,11 +129,41 @@ def _kalman_gain(model: TineModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     R = np.diag([r.r for r in rows])
     Q = G @ model.W @ G.T
     try:
-        P = solve_discrete_are(A.T, C.T, Q, R)
+        P = doubling_dare(A.T, C.T, Q, R)
     except (LinAlgError, ValueError) as exc:
         raise ModelError(f"no steady-state Kalman filter for sensors {', '.join(model.sensors)}: {exc}") from None
     L = P @ C.T @ np.linalg.inv(C @ P @ C.T + R)
     return L, C, R
+
+
+def doubling_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *, tol: float = 1e-12,
+                  max_iter: int = 100) -> np.ndarray:
+    """Stabilising solution ``X`` of ``X = A'XA - A'XB (R + B'XB)^-1 B'XA + Q`` by the structured
+    doubling algorithm (Chu, E. K.-W., Fan, H.-Y. and Lin, W.-W. (2005). A structure-preserving doubling
+    algorithm for continuous-time algebraic Riccati equations. Linear Algebra Appl. 396, 55-80; its
+    discrete form): ``A_(k+1) = A_k W^-1 A_k``, ``G_(k+1) = G_k + A_k W^-1 G_k A_k'``, ``H_(k+1) = H_k +
+    A_k' H_k W^-1 A_k``, ``W = I + G_k H_k``, from ``G_0 = B R^-1 B'``, ``H_0 = Q``; ``H_k`` converges to
+    ``X`` quadratically, each step doubling the horizon. Here for the filter's equation, whose slow
+    ground and tyre modes (poles within 1e-3 of the unit circle) and millimetre noises make scipy's QZ
+    solution (``solve_discrete_are``) several times slower at the same answer."""
+    n = A.shape[0]
+    Ak, Gk, Hk = np.array(A, float), B @ np.linalg.solve(R, B.T), np.array(Q, float)
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        W = eye + Gk @ Hk
+        WA = np.linalg.solve(W, Ak)              # W^-1 A_k
+        WG = np.linalg.solve(W, Gk)              # W^-1 G_k
+        H_next = Hk + Ak.T @ Hk @ WA
+        Gk = Gk + Ak @ WG @ Ak.T
+        Ak = Ak @ WA
+        Gk, H_next = 0.5 * (Gk + Gk.T), 0.5 * (H_next + H_next.T)
+        done = np.linalg.norm(H_next - Hk, 1) <= tol * max(1.0, np.linalg.norm(H_next, 1))
+        Hk = H_next
+        if done:
+            if not np.all(np.isfinite(Hk)):
+                break
+            return Hk
+    raise LinAlgError(f"the doubling algorithm did not converge in {max_iter} steps")
 
 
 def lqg_statistics(model: TineModel, gain: np.ndarray, integral_gain: float, *, kalman=None) -> dict:

@@ -112,3 +112,29 @@ def test_a_band_above_the_sampling_is_one_clear_error():
     surface = dataclasses.replace(load_field("field-a").surface, n_min=20.0, n_max=40.0)
     with pytest.raises(ModelError, match="^the field's band 20-40 1/m lies above the model's Nyquist frequency 15 1/m$"):
         ground_shaping(surface, 1.0, 1 / 30, load_estimation())
+
+
+def test_the_field_spectrum_makes_the_intervals_more_honest_on_the_twin():
+    """Field A on the twin, PIDF on the estimate (no Riccati design: the estimator alone sets the
+    intervals), 4 fields of 20 m: the 95 % intervals hold 91 % of the true depths with the field's
+    spectrum, 86 % with the random walk."""
+    from subsoil.controllers.factory import from_json
+    from subsoil.controllers.lqg import OnEstimate
+    from subsoil.design.for_machine import design_for_machine
+    from subsoil.sim.settings import load_sim_settings
+    from subsoil.sim.trials import run_trial
+
+    machine, settings, field = load_machine(), load_sim_settings(), load_field("field-a")
+    cover = {}
+    for ground in ("spectrum", "random_walk"):
+        est = dataclasses.replace(load_estimation(field="field-a"), ground_model=ground)
+        model = tine_model(machine, field, speed_m_s=0.5, fs=settings.control_rate, setpoint_m=settings.setpoint_depth,
+                           params=est, sensors=est.inputs, computation_delay=settings.computation_delay)
+        loop = OnEstimate(from_json(design_for_machine("pidf", machine, settings)), model)
+        res = run_trial(machine, field, loop, speed_m_s=0.5, length_m=20.0, runs=4, seed=31, settings=settings,
+                        estimation=est)
+        k0 = int(settings.settle_time * res.passes.fs)
+        err = res.estimate_m[:, k0:] - res.passes.depth_true_m[:, k0:]
+        err -= err.mean(axis=1, keepdims=True)  # the sinkage offset apart
+        cover[ground] = float(np.mean(np.abs(err) <= 1.96 * res.estimate_sd_m[None, k0:]))
+    assert cover["spectrum"] > 0.89 and cover["spectrum"] > cover["random_walk"] + 0.03, cover

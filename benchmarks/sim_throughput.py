@@ -28,8 +28,8 @@ cores there), so each line also prints the load average before and after its mea
 Run: ``.venv/bin/python benchmarks/sim_throughput.py`` (a few minutes: the reference at batch 1000
 is slow); ``--reps N`` repetitions (default 3); ``--batch-1000`` only the kernel's batch-of-1000 pass,
 ``--reps`` times, in wall-clock time (for a quiet moment of the machine); ``--python-control`` the older
-comparison (about half a minute); ``--profile`` prints a cProfile of the batch-of-100 pass (by own time)
-instead.
+comparison (about half a minute); ``--profile`` prints a cProfile of the kernel's pass at batch 20 and
+1000 (CPU time, one thread, by own time) instead.
 """
 
 from __future__ import annotations
@@ -241,6 +241,25 @@ def peak_memory(kernel: str) -> float:
     return int(done.stdout.strip().splitlines()[-1]) / 1024.0
 
 
+def profile_kernel_pass() -> None:
+    """cProfile of the kernel's whole pass at batch 20 and 1000, in CPU time and on one thread (the
+    profiler sees only the calling thread), by own time: where a pass's time goes."""
+    from subsoil.plant import terrain  # noqa: PLC0415
+    from subsoil.sim import rng, twin  # noqa: PLC0415
+
+    kmod.FIELDS_PER_THREAD = terrain._FIELDS_PER_THREAD = rng._FIELDS_PER_THREAD = 10**9
+    twin._PREPARE_ON_THREADS = 10**9
+    machine, field, settings, ctrl = _setup()
+    for batch in (20, 1000):
+        run = functools.partial(run_pass, machine, field, ctrl, speed_m_s=SPEED, length_m=LENGTH, batch=batch,
+                                seed=1, settings=settings, kernel="compiled")
+        run()  # imports, caches and the compiled kernel out of the way
+        prof = cProfile.Profile(time.process_time)
+        prof.runcall(run)
+        print(f"--- kernel pass, batch {batch}, one thread, CPU time; load average {os.getloadavg()[0]:.2f}")
+        pstats.Stats(prof).sort_stats("tottime").print_stats(16)
+
+
 def batch_1000_wall(reps: int) -> None:
     """The batch-of-1000 pass of the kernel alone, ``reps`` times: wall and CPU seconds and the load
     average around each (the 1e7 target is wall-clock, so it wants a quiet machine)."""
@@ -263,7 +282,8 @@ def batch_1000_wall(reps: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--profile", action="store_true", help="cProfile the batch-of-100 pass instead")
+    ap.add_argument("--profile", action="store_true",
+                    help="cProfile the kernel's pass at batch 20 and 1000 (CPU time, one thread) instead")
     ap.add_argument("--python-control", action="store_true", help="the comparison with a python-control loop")
     ap.add_argument("--reps", type=int, default=3, help="paired repetitions per figure (default 3)")
     ap.add_argument("--batch-1000", action="store_true",
@@ -273,11 +293,7 @@ def main() -> None:
         batch_1000_wall(args.reps)
         return
     if args.profile:
-        args = _setup()
-        _pass(*args, 1)  # imports and caches out of the way
-        prof = cProfile.Profile()
-        prof.runcall(_pass, *args, 100)
-        pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+        profile_kernel_pass()
         return
     if not args.python_control:
         kernel_against_reference(args.reps)

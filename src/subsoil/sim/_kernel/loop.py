@@ -2,7 +2,13 @@
 so commands that never simulate do not pay for importing numba.
 
 Scalars in, arrays updated in place. Every argument has one type (float64 C arrays, int64 arrays and
-scalars, bools), so there is one compiled signature, cached on disk next to this file.
+scalars, uint8 flag arrays, bools), so there is one compiled signature, cached on disk next to this file.
+
+A call runs a stretch of control samples: first what is common to the fields (grid cells and weights
+along the pass, the noise draws' and the delay line's indices per plant step), then each field over the
+whole stretch on its own (``prange``: numba's threads share the fields), its states held in locals and
+stored at the end. A field touches only its own rows, so the thread that runs it does not change its
+numbers.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ import filecmp
 import pytest
 
 from compaction_helpers import small_settings
+from subsoil.commands.survey import lqg_for_survey
 from subsoil.compaction import study
 from subsoil.compaction.model import load_draught_model
 from subsoil.controllers.factory import from_json
@@ -22,7 +23,8 @@ def pidf_json():
 
 
 def test_fields_in_processes_equal_the_serial_study(mapping, pidf_json, tmp_path):
-    kw = dict(seed=31, fields=2, controller_json=pidf_json, resolution_m=2.0, cases=study.CASES)
+    kw = dict(seed=31, fields=2, controller_json=pidf_json, resolution_m=2.0, cases=study.CASES,
+              lqg=lqg_for_survey(small_settings(lines=2), load_machine()))
     runs = {}
     for workers in (1, 2):
         runs[workers] = study.run_study(small_settings(lines=2), mapping, load_draught_model(),

@@ -10,6 +10,7 @@ from compaction_helpers import small_settings
 from subsoil.compaction import study
 from subsoil.compaction.model import load_draught_model
 from subsoil.compaction.process import process_log
+from subsoil.commands.survey import lqg_for_survey
 from subsoil.compaction.survey import drive_lines, realise_truth, records_as_log, simulate_records
 from subsoil.errors import DataError
 from subsoil.machine import load_machine
@@ -33,7 +34,7 @@ def lqg_drive():
 
     trials.EstimatorFeed = Feed
     try:
-        controller, obj = study.lqg_for_survey(s, machine)
+        controller, obj = lqg_for_survey(s, machine)
         lines = drive_lines(s.survey, controller, seed=2027, machine=machine, smoothing_lag_s=LAG_S)
     finally:
         trials.EstimatorFeed = real
@@ -101,8 +102,9 @@ def test_case_d_in_the_study_table(mapping):
     from subsoil.sim.settings import load_sim_settings
 
     pidf = design_for_machine("pidf", load_machine(), load_sim_settings())
+    lqg = lqg_for_survey(s, load_machine())
     every = study.run_study(s, mapping, load_draught_model(), controller=from_json(pidf), controller_json=pidf,
-                            cases=study.CASES, **kw)[0]
+                            cases=study.CASES, lqg=lqg, **kw)[0]
     assert every.rmse["lqg_smoothed"] > every.rmse["noise_free"] > 0
     assert 0.0005 < every.depth_error_m["lqg_smoothed"] < 0.02
     assert every.points["lqg_smoothed"] > 100
@@ -113,3 +115,6 @@ def test_case_d_in_the_study_table(mapping):
     assert paper.rmse["lqg_smoothed"] is None and paper.rmse["controlled"] == every.rmse["controlled"]
     with pytest.raises(ValueError, match="unknown study case 'lqg'"):
         study.run_study(s, mapping, load_draught_model(), cases=("lqg",), **kw)
+    with pytest.raises(ValueError, match=r"^case lqg_smoothed needs lqg=\(controller, JSON\)"):
+        study.run_study(s, mapping, load_draught_model(), cases=("lqg_smoothed",),
+                        lqg=(from_json(pidf), pidf), **kw)

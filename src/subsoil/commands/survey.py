@@ -62,6 +62,23 @@ def _controller(arg, compare: bool, machine_preset: str):
     return from_json(obj, str(arg)), obj
 
 
+def lqg_for_survey(s, machine) -> tuple:
+    """(run-time controller, controller JSON) of case (d): the LQG with preview designed for the
+    survey's machine and field at its speed and set depth, on the estimation preset's inputs and the
+    wheel's error identified on that field."""
+    from ..controllers.factory import from_json  # noqa: PLC0415
+    from ..design.lqg import design_lqg  # noqa: PLC0415
+    from ..estimation.settings import load_estimation  # noqa: PLC0415
+    from ..plant.field import load_field  # noqa: PLC0415
+    from ..sim.settings import load_sim_settings  # noqa: PLC0415
+
+    sv, settings = s.survey, load_sim_settings()
+    obj = design_lqg(machine, load_field(sv.field_preset), speed_m_s=sv.speed, fs=settings.control_rate,
+                     setpoint_m=sv.setpoint_depth, computation_delay=settings.computation_delay,
+                     estimation=load_estimation(field=sv.field_preset))
+    return from_json(obj), obj
+
+
 def _check_size(sv, fields: int, drives: int) -> None:
     """Refuse a survey whose driven lines would not fit in memory (every field's lines are one batch
     per drive)."""
@@ -136,11 +153,17 @@ def run(args) -> int:
         cases = ("depth_ignored", "depth_corrected")
     else:
         cases = ("controlled", "noise_free")
+    lqg = None
+    if "lqg_smoothed" in cases:
+        from ..machine import load_machine  # noqa: PLC0415
+
+        progress(args, "survey: designing the LQG with preview of case (d) for the survey's field and speed")
+        lqg = lqg_for_survey(s, load_machine(sv.machine_preset))
     with products_folder(args.out) as tmp:  # whole, or not at all: no stale case folders
         progress(args, f"survey: seed {seed}")
         results = run_study(s, mapping, model, seed=seed, fields=args.fields, controller=controller,
                             controller_json=cj, cases=cases, resolution_m=args.resolution, out_dir=tmp,
-                            progress=lambda m: progress(args, m))
+                            progress=lambda m: progress(args, m), lqg=lqg)
     results = [dataclasses.replace(r, outputs=relocate(r.outputs, tmp, Path(args.out))) for r in results]
     summary = summarise(results)
     for w in results[0].warnings:

@@ -6,8 +6,8 @@ On the same random fields (same soil truth, same terrain), the cases of :data:`C
 (b) ``depth_corrected`` no depth control, the measured depth used in the model and the correction to
                         the reference depth;
 (c) ``controlled``      depth control (PIDF by default), measured depth used as in (b);
-(d) ``lqg_smoothed``    LQG with preview on the tine-depth estimator (designed for the survey's machine,
-                        field and speed, reading the estimation preset's sensors as in a trial), the
+(d) ``lqg_smoothed``    LQG with preview on the tine-depth estimator (the caller's, designed for the
+                        survey's machine, field and speed; it reads its sensors as in a trial), the
                         samples mapped at the estimator's fixed-lag smoothed depth
                         (:mod:`subsoil.estimation.smoother`, lag ``[processing] depth_smoothing_lag``);
 
@@ -153,23 +153,6 @@ def _executor(workers: int):
     return ProcessPoolExecutor(workers, mp_context=ctx)
 
 
-def lqg_for_survey(s: SurveySettings, machine, field=None) -> tuple:
-    """(run-time controller, controller JSON) of case (d): the LQG with preview designed for the
-    survey's machine and field at its speed and set depth, on the estimation preset's sensors and the
-    wheel's error identified on that field (:func:`subsoil.design.lqg.design_lqg`)."""
-    from ..controllers.factory import from_json  # noqa: PLC0415
-    from ..design.lqg import design_lqg  # noqa: PLC0415
-    from ..estimation.settings import load_estimation  # noqa: PLC0415
-    from ..plant.field import load_field  # noqa: PLC0415
-    from ..sim.settings import load_sim_settings  # noqa: PLC0415
-
-    sv, settings = s.survey, load_sim_settings()
-    obj = design_lqg(machine, field or load_field(sv.field_preset), speed_m_s=sv.speed, fs=settings.control_rate,
-                     setpoint_m=sv.setpoint_depth, computation_delay=settings.computation_delay,
-                     estimation=load_estimation(field=sv.field_preset))
-    return from_json(obj), obj
-
-
 def _realise_truth(s: SurveySettings, truth_seq: np.random.SeedSequence) -> SoilTruth:
     return realise_truth(s, rng=np.random.default_rng(truth_seq))
 
@@ -177,16 +160,21 @@ def _realise_truth(s: SurveySettings, truth_seq: np.random.SeedSequence) -> Soil
 def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, *, seed: int, fields: int = 1,
               controller=None, controller_json: dict | None = None, cases=PAPER_CASES, resolution_m: float | None = None,
               out_dir: str | Path | None = None, machine=None, field=None, progress=None,
-              workers: int | None = None) -> list[FieldResult]:
+              workers: int | None = None, lqg: tuple | None = None) -> list[FieldResult]:
     """Survey ``fields`` random fields in the requested cases and map each (see module docstring).
 
     All fields' lines are driven as one batch of the twin per drive (one uncontrolled batch for (a) and
     (b), one controlled batch for (c), one under the LQG for (d)); field ``j`` has its own soil truth,
     terrain and logger noise, the same in every case. ``controller`` is the run-time controller of (c);
-    the LQG of (d) is designed here (:func:`lqg_for_survey`). With ``out_dir`` the first field's run logs
+    ``lqg`` the (run-time controller, controller JSON) of (d), an LQG on the tine-depth estimator
+    designed for the survey's machine, field and speed (``subsoil survey`` designs it with
+    :func:`subsoil.design.lqg.design_lqg`). With ``out_dir`` the first field's run logs
     and every case's map products are written under it. ``workers`` processes map the fields side by
     side (default :func:`default_workers`; 1: all in this process); the results do not depend on it.
     """
+    unknown = [c for c in cases if c not in CASES]
+    if unknown:
+        raise ValueError(f"unknown study case {unknown[0]!r} (cases: {', '.join(CASES)})")
     check_map_options(resolution_m=resolution_m)  # before driving the lines
     out = output_folder(out_dir) if out_dir is not None else None  # a bad --out fails now, not after the drive
     # the map is given the field's true *mean* depth gradient, as cores at two depths would give it; what
@@ -201,13 +189,15 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     terrain_seed = seed_of("survey terrain", seed)
     seqs = [tuple(sequence(name, seed, j) for name in ("survey truth", "survey loggers", "survey altitude"))
             for j in range(int(fields))]
-    unknown = [c for c in cases if c not in CASES]
-    if unknown:
-        raise ValueError(f"unknown study case {unknown[0]!r} (cases: {', '.join(CASES)})")
     need = {c.drive for c in CASE_TABLE if c.name in cases or (c.name == "controlled" and NOISE_FREE in cases)}
     drives = {"uncontrolled": (None, None), "controlled": (controller, controller_json)}
     if "lqg" in need:
-        drives["lqg"] = lqg_for_survey(s, machine, field)
+        from ..controllers.lqg import EstimatorLoop  # noqa: PLC0415
+
+        if lqg is None or not isinstance(lqg[0], EstimatorLoop):
+            raise ValueError("case lqg_smoothed needs lqg=(controller, JSON) of a controller on the tine-depth "
+                             "estimator (an LQG)")
+        drives["lqg"] = lqg
     n_workers = default_workers(fields) if workers is None else max(1, min(int(workers), int(fields)))
     n_lines = s.survey.lines
     with _executor(n_workers) as pool:

@@ -23,7 +23,11 @@ compacted):
   the same map prescribed at other probability levels (``LEVELS``, not driven);
 - tracking: the run's measured and true depth minus the set point (cycles in auto after the settling
   time), all cycles and those with the set point held; beside it the uniform runs' measured depth
-  figures and the paper's field A PIDF range (trials preset).
+  figures and the paper's field A PIDF range (trials preset);
+- the ramps: how far the true depth trails the set point while it moves (mean along the motion);
+- the same ground: on the cycles the prescription holds its deepest zone's depth (the uniform run's set
+  point), the measured depth's robust range of both runs and the share of those cycles whose command was
+  at the controller's limits (same seed and speed: cycle k is at the same place in both runs).
 
 The median over realisations is printed, with each realisation's row.
 
@@ -59,7 +63,7 @@ from subsoil.prescription.follow import SetpointFollower
 from subsoil.prescription.outputs import read_prescription
 from subsoil.prescription.settings import load_prescription_settings
 from subsoil.runlog import RunLogReader
-from subsoil.runlog.gnss import parse_fixes, place_cycles
+from subsoil.runlog.gnss import parse_nmea, place_cycles
 from subsoil.sim.settings import load_sim_settings
 from subsoil.sim.trials import fresh_seed
 
@@ -89,11 +93,39 @@ def _realtime_for_line(path: Path, lat: float, lon: float, heading: float) -> Pa
 def _track(log: Path) -> dict:
     with RunLogReader(log) as r:
         cyc = r.cycles(["t_s", "mode", "depth_true_m", "setpoint_depth_m", "speed_m_s"])
-        fixes = parse_fixes(r.nmea())
+        fixes = parse_nmea(r.nmea())
     placed = place_cycles(cyc["t_s"], fixes)
     keep = placed["index"]
     return {"e": placed["easting_m"], "n": placed["northing_m"], "depth": cyc["depth_true_m"][keep],
             "speed": cyc["speed_m_s"][keep], "t": cyc["t_s"][keep]}
+
+
+def _cycles(log: Path) -> dict:
+    with RunLogReader(log) as r:
+        return r.cycles(["t_s", "mode", "setpoint_depth_m", "depth_measured_m", "depth_true_m", "command_v"])
+
+
+def _ramps_and_same_ground(p: dict, u: dict, deep: float, after_s: float, v_min: float, v_max: float) -> dict:
+    """The prescription run ``p`` against the uniform run ``u`` (cycle columns): the true depth's lag behind
+    the moving set point [m], and on the cycles ``p`` holds ``deep`` the measured errors and command limits."""
+    n = min(p["t_s"].size, u["t_s"].size)
+    p, u = {k: v[:n] for k, v in p.items()}, {k: v[:n] for k, v in u.items()}
+    keep = (p["mode"] == "auto") & (u["mode"] == "auto") & (p["t_s"] >= after_s)
+    sp = p["setpoint_depth_m"]
+    rate = np.r_[0.0, np.diff(sp)]
+    moving = keep & (rate != 0)
+    lag = (sp - p["depth_true_m"]) * np.sign(rate)
+    held_deep = keep & (rate == 0) & (sp == deep)
+    out = {"lag_sum_m": float(np.nansum(lag[moving])), "moving": int(moving.sum()), "deep_cycles": int(held_deep.sum())}
+    for name, c in (("p", p), ("u", u)):
+        out[f"{name}_err_deep"] = (c["depth_measured_m"] - c["setpoint_depth_m"])[held_deep]
+        out[f"{name}_limit_deep"] = int(((c["command_v"] <= v_min) | (c["command_v"] >= v_max))[held_deep].sum())
+    return out
+
+
+def _robust(e: np.ndarray) -> float:
+    e = e[np.isfinite(e)]
+    return float(np.subtract(*np.percentile(e, [99, 1]))) if e.size > 1 else float("nan")
 
 
 def _line_score(tr: dict, truth, origin, soil, threshold: float, treated_depth: float) -> dict:
@@ -166,7 +198,7 @@ def realisation(seed: int, work: Path, s, mapping, model, machine, controller_js
         cells.update({f"p{level:g}_loosened": float(t_l.mean()), f"p{level:g}_recall": rp["recall"],
                       f"p{level:g}_precision": rp["precision"]})
     # drive every line with the prescription and uniformly at the deepest zone's depth
-    lines, uniform, tracking, tracking_u = [], [], [], []
+    lines, uniform, tracking, tracking_u, same = [], [], [], [], []
     duration = sv.field_length / sv.speed
     for i, northing in enumerate(line_positions(sv)):
         east = i % 2 == 0
@@ -182,10 +214,13 @@ def realisation(seed: int, work: Path, s, mapping, model, machine, controller_js
         err_u = (tu["depth"] - deep)[tu["t"] >= u["depth"]["after_s"]]  # true depth, as the prescription's
         tracking_u.append({**u["depth"], "true_robust_range_m": float(np.subtract(*np.percentile(err_u, [99, 1]))),
                            "true_rms_m": float(np.sqrt(np.mean(err_u**2)))})
+        same.append(_ramps_and_same_ground(_cycles(out / f"p{i}.sqlite"), _cycles(out / f"u{i}.sqlite"), deep,
+                                           u["depth"]["after_s"], machine.hitch.v_min, machine.hitch.v_max))
         for logs, name in ((lines, "p"), (uniform, "u")):
             logs.append(_line_score(_track(out / f"{name}{i}.sqlite"), truth, origin, s.soil, threshold,
                                     pres.depths.working[0]))
     tot = {k: sum(r[k] for r in lines) for k in lines[0]}
+    deep_n = max(sum(q["deep_cycles"] for q in same), 1)
     tot_u = sum(r["work_j"] for r in uniform)
 
     def med(key, part, group="all"):
@@ -211,6 +246,12 @@ def realisation(seed: int, work: Path, s, mapping, model, machine, controller_js
         "uniform_sd_mm": 1e3 * float(np.median([t["std_m"] for t in tracking_u])),
         "uniform_true_robust_mm": 1e3 * float(np.median([t["true_robust_range_m"] for t in tracking_u])),
         "uniform_true_rms_mm": 1e3 * float(np.median([t["true_rms_m"] for t in tracking_u])),
+        # over the lines together: the ramps' lag, and the deepest zone's held cycles in both runs
+        "ramp_lag_mm": 1e3 * sum(q["lag_sum_m"] for q in same) / max(sum(q["moving"] for q in same), 1),
+        "deep_meas_robust_mm": 1e3 * _robust(np.concatenate([q["p_err_deep"] for q in same])),
+        "deep_uniform_robust_mm": 1e3 * _robust(np.concatenate([q["u_err_deep"] for q in same])),
+        "deep_limit_share": sum(q["p_limit_deep"] for q in same) / deep_n,
+        "deep_uniform_limit_share": sum(q["u_limit_deep"] for q in same) / deep_n,
     }
 
 

@@ -69,7 +69,8 @@ def register(sub) -> None:
                    help="sim and replay only: run a controller whose loop around this machine's hitch is unstable")
     p.add_argument("--prescription", default=None, metavar="FILE",
                    help="follow a prescription of 'subsoil prescribe' by position (its GeoPackage, shapefile, TASKDATA "
-                        "folder or products folder): the set point ramps to each zone's working depth")
+                        "folder or products folder): the set point ramps to each zone's working depth (bending into and out "
+                        "of each ramp); a PID adds the command that moves the machine's hitch along it")
     # the live operator page (subsoil.display)
     p.add_argument("--display", action=argparse.BooleanOptionalAction, default=None,
                    help="serve the live operator page (readings, last minute, track, raise/hold/auto/stop) on "

@@ -92,6 +92,7 @@ from dataclasses import dataclass, field as dc_field
 import control
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
+from scipy.integrate import trapezoid
 from scipy.optimize import nnls
 
 from ..errors import ModelError
@@ -254,7 +255,7 @@ def tyre_kernel(surface: SurfaceParams, contact_length_m: float, dx_m: float, pa
     line's cells in a tyre's input, ``w = sum_m k_m G_(c + m) + d`` (module docstring): the zero-phase
     filter whose response is the coherent part of the track seen through the contact patch,
     ``c(n) sinc(n L)``, by frequency sampling over ``0 .. 1 / (2 dx)``, truncated to the reach: the
-    response stays within a few hundredths of it above ``n`` 0.1 1/m and falls short of ``c(0)`` in
+    response stays within 0.07 of it above ``n`` 0.1 1/m and falls short of ``c(0)`` in
     the longest waves (the slow tail of ``c``'s Cauchy kernel), which the tyre's own part then carries.
     The random walk model: the point under the axle."""
     if params.ground_model == "random_walk":
@@ -262,9 +263,8 @@ def tyre_kernel(surface: SurfaceParams, contact_length_m: float, dx_m: float, pa
     reach = int(round(params.tyre_coherence_reach / dx_m))
     n = np.linspace(0.0, 0.5 / dx_m, _FIT_POINTS * 8)
     m = np.arange(-reach, reach + 1)
-    k = np.trapezoid(_coherent_response(n, surface, contact_length_m)[None, :]
+    return trapezoid(_coherent_response(n, surface, contact_length_m)[None, :]
                      * np.cos(2.0 * math.pi * np.outer(m, n) * dx_m), n, axis=1) * 2.0 * dx_m
-    return k
 
 
 def _coherent_response(n, surface: SurfaceParams, contact_length_m: float):
@@ -313,7 +313,7 @@ def _fit_stages(target, lo: float, hi: float, dx_m: float, leak: float, stages: 
         raise ModelError("no ground model fits the field's spectrum")
     misfit = float(np.sqrt(np.mean((10.0 * np.log10(np.maximum(basis @ var, 1e-30))) ** 2)))
     keep = var > 0  # a stage the fit leaves at zero carries nothing: no state for it
-    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit, float(np.trapezoid(target(n), n)))
+    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit, float(trapezoid(target(n), n)))
 
 
 def gauss_markov(error: WheelErrorParams, dx_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

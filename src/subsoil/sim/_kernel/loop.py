@@ -31,6 +31,17 @@ def clip(x, lo, hi):
     return x
 
 
+@njit(cache=True, nogil=True, inline="always")
+def zoh_step(nxt, xs, phi_c, n, gam, i_w1, i_dw1, i_w2, i_dw2, i_fs, i_v, w1, dw1, w2, dw2, fb, dv):
+    # x[k+1]_s = sum_q x_q Phi[q, s] + (the tyres' part + (the soil force's + the valve's part)) of u Gamma
+    for s in range(n):
+        acc = 0.0
+        for q in range(n):
+            acc += xs[q] * phi_c[s, q]
+        tyre = w1 * gam[i_w1, s] + dw1 * gam[i_dw1, s] + w2 * gam[i_w2, s] + dw2 * gam[i_dw2, s]
+        nxt[s] = acc + (tyre + (fb * gam[i_fs, s] + dv * gam[i_v, s]))
+
+
 @njit(cache=True, nogil=True)
 def refreshes(clock, dt, period, steps):
     # the ultrasonic's refresh flags over `steps` plant steps from `clock`, and the clock after
@@ -310,12 +321,10 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 else:
                     drive = vs
                 dv = drive - v0
-                for s in range(ns):
-                    acc = 0.0
-                    for q in range(ns):
-                        acc += xs[q] * phi_c[s, q]
-                    tyre = w1 * gam[i_w1, s] + dw1 * gam[i_dw1, s] + w2 * gam[i_w2, s] + dw2 * gam[i_dw2, s]
-                    nxt[s] = acc + (tyre + (fb * gam[i_fs, s] + dv * gam[i_v, s]))
+                if ns == 6:  # the machine's usual six states: a fixed trip count, which the compiler unrolls
+                    zoh_step(nxt, xs, phi_c, 6, gam, i_w1, i_dw1, i_w2, i_dw2, i_fs, i_v, w1, dw1, w2, dw2, fb, dv)
+                else:
+                    zoh_step(nxt, xs, phi_c, ns, gam, i_w1, i_dw1, i_w2, i_dw2, i_fs, i_v, w1, dw1, w2, dw2, fb, dv)
                 # the hitch's flow limit and end stops (lo, hi: the bounds of its (x, xdot))
                 nxt[s_x] = clip(nxt[s_x], lo[0], hi[0])
                 nxt[s_xdot] = clip(nxt[s_xdot], lo[1], hi[1])

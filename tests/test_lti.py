@@ -32,6 +32,8 @@ BAD = [
     ({"kind": "tf", "num": [1, 2, 3], "den": [1, 2]}, r"improper model"),
     ({"kind": "tf", "num": [1], "den": [0, 1]}, r"leading coefficient of 'den' is zero"),
     ({"kind": "tf", "num": [float("nan")], "den": [1, 1]}, r"non-finite coefficient"),
+    ({"kind": "tf", "num": [True], "den": [1, 1]}, r"'num' must be a list of numbers"),  # float(True) is 1.0
+    ({"kind": "tf", "num": [1], "den": ["1", 1]}, r"'den' must be a list of numbers"),  # and float("1") is 1.0
     ({"kind": "tf", "num": [1], "den": [1, 1], "dt": -1}, r"'dt' must be 0"),
     ([1, 2], r"a model JSON object is expected"),
 ]

@@ -28,10 +28,10 @@ __all__ = [
 def _coeffs(value: Any, key: str, where: str) -> list[float]:
     if not isinstance(value, list) or not value:
         raise DataError(f"{where}: '{key}' must be a non-empty list of numbers")
-    try:
-        out = [float(v) for v in value]
-    except (TypeError, ValueError):
-        raise DataError(f"{where}: '{key}' must be a list of numbers") from None
+    # JSON numbers only: float() would also take true, false and numeric strings
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise DataError(f"{where}: '{key}' must be a list of numbers")
+    out = [float(v) for v in value]
     if not all(math.isfinite(v) for v in out):
         raise DataError(f"{where}: '{key}' has a non-finite coefficient")
     return out

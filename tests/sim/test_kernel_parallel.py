@@ -165,3 +165,20 @@ def test_the_envelope_in_blocks_of_profiles_is_its_definition():
                       for i in range(row.size)] for row in p])
     np.testing.assert_array_equal(rolling_envelope(p, r, dx), want)
     np.testing.assert_array_equal(rolling_envelope(p[4], r, dx), want[4])
+
+
+def test_passes_from_two_threads_at_once_are_each_their_own():
+    # two threads driving compiled passes together (numba's thread pool takes one launch at a time:
+    # the kernel's lock) give each the numbers it gives alone
+    from concurrent.futures import ThreadPoolExecutor
+
+    machine, field = load_machine(), load_field("soil-road")
+
+    def one(seed):
+        return run_pass(machine, field, None, speed_m_s=1.0, length_m=3.0, batch=3, seed=seed, kernel="compiled")
+
+    alone = [one(s) for s in (1, 2)]
+    with ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(one, (1, 2)))
+    for a, b in zip(alone, together):
+        _assert_identical(a, b)

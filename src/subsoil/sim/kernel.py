@@ -48,6 +48,7 @@ leave the surface (the reference raises ModelError at the step it happens).
 from __future__ import annotations
 
 import importlib.util
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,6 +147,9 @@ def plan(controller, batch: int, dt: float, v_nominal: float, measurement=None) 
 
 
 _KERNEL = None
+#: One compiled pass at a time per process: numba's own thread pool (its workqueue layer, where OpenMP
+#: and TBB are missing) does not take launches from two threads at once.
+_LAUNCH = threading.Lock()
 
 
 def _kernel():
@@ -323,7 +327,6 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
             _row(twin._pitch_row), _row(twin._body_row), _row(twin._y0), force)
     grid = (float(s.x[0]), float(s.dx), float(s._inv_dx), int(s.x.size - 1), x_hold, float(twin.speed), dtp, ahead)
     lvdt_coef, cal_coef = _row(wheel_s._lvdt), _row(twin.calibration.coefficients)
-    set_threads(batch)
     while kc < n:
         if progress is not None and kc % 300 == 0:
             progress(kc / n)
@@ -345,13 +348,15 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
         while True:
             hang = np.zeros((batch, flags.size), np.uint8)
             near = np.zeros((batch, flags.size), np.uint8)
-            k_after, slot_after, used = kernel(
-                kc, kc1, n, spc, decim, k, state, twin._phi_t, twin._gam_t, *indices, *rows, *layers, *grid,
-                *soil_par, wheel, wp, lvdt_coef, cal_coef, lvdt, scratch, ring, slot, us_held, usp, flags,
-                noise, draw0, sensor == "wheel",
-                kp.kind, kp.index, kp.hold_v, kp.pid, pid_i, pid_d, pid_xp, kp.sos, kp.n_sections, kp.tf_delay, kp.tf,
-                tf_st, tf_line, tf_bias, last_cmd, fault, float(setpoint), pending, float(dtc),
-                rec, t_rec, x_rec, hang_all, hang, near)
+            with _LAUNCH:
+                set_threads(batch)
+                k_after, slot_after, used = kernel(
+                    kc, kc1, n, spc, decim, k, state, twin._phi_t, twin._gam_t, *indices, *rows, *layers, *grid,
+                    *soil_par, wheel, wp, lvdt_coef, cal_coef, lvdt, scratch, ring, slot, us_held, usp, flags,
+                    noise, draw0, sensor == "wheel",
+                    kp.kind, kp.index, kp.hold_v, kp.pid, pid_i, pid_d, pid_xp, kp.sos, kp.n_sections, kp.tf_delay,
+                    kp.tf, tf_st, tf_line, tf_bias, last_cmd, fault, float(setpoint), pending, float(dtc),
+                    rec, t_rec, x_rec, hang_all, hang, near)
             found = hang.any(axis=0).astype(np.uint8)
             if not np.any(near.any(axis=0) & (found != hang_all)):
                 break

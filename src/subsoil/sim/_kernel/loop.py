@@ -42,6 +42,17 @@ def zoh_step(nxt, xs, phi_c, n, gam, i_w1, i_dw1, i_w2, i_dw2, i_fs, i_v, w1, dw
         nxt[s] = acc + (tyre + (fb * gam[i_fs, s] + dv * gam[i_v, s]))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def frame_heights(nxt, w_row, u_row, n):
+    # the frame's heights above the wheel and the ultrasonic (before the offsets): rows of the state
+    fy_w = 0.0
+    fy_u = 0.0
+    for s in range(n):
+        fy_w += nxt[s] * w_row[s]
+        fy_u += nxt[s] * u_row[s]
+    return fy_w, fy_u
+
+
 @njit(cache=True, nogil=True)
 def refreshes(clock, dt, period, steps):
     # the ultrasonic's refresh flags over `steps` plant steps from `clock`, and the clock after
@@ -330,11 +341,10 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                 nxt[s_xdot] = clip(nxt[s_xdot], lo[1], hi[1])
                 if (nxt[s_x] <= lo[0] and nxt[s_xdot] < 0) or (nxt[s_x] >= hi[0] and nxt[s_xdot] > 0):
                     nxt[s_xdot] = 0.0
-                fy_w = 0.0
-                fy_u = 0.0
-                for s in range(ns):
-                    fy_w += nxt[s] * w_row[s]
-                    fy_u += nxt[s] * u_row[s]
+                if ns == 6:  # (as above)
+                    fy_w, fy_u = frame_heights(nxt, w_row, u_row, 6)
+                else:
+                    fy_w, fy_u = frame_heights(nxt, w_row, u_row, ns)
                 xs, nxt = nxt, xs
                 fy_w = (yb + ftt) + fy_w
                 fy_u = (yb + ftt) + fy_u

@@ -323,9 +323,11 @@ def _paint_patches(layer: np.ndarray, i0: np.ndarray, i1: np.ndarray, thick: np.
 
 def _raised_cosine_plateau(x: np.ndarray, start: float, length: float, ramp: float) -> np.ndarray:
     """1 on [start + ramp, start + length - ramp], raised-cosine ramps, 0 outside (length >= 2 ramp)."""
-    up = np.clip((x - start) / ramp, 0.0, 1.0)
-    down = np.clip((start + length - x) / ramp, 0.0, 1.0)
-    return 0.5 * (1.0 - np.cos(np.pi * np.minimum(up, down)))
+    # min(clip(up), clip(down)) = clip(min(up, down)) (clip is monotone), with the ufuncs themselves:
+    # numpy.clip's wrapper costs more than the work on a plateau's few hundred samples
+    t = np.minimum((x - start) / ramp, (start + length - x) / ramp)
+    np.minimum(np.maximum(t, 0.0, out=t), 1.0, out=t)
+    return 0.5 * (1.0 - np.cos(np.pi * t))
 
 
 def _plateaus(rate, length_mean, ramp, height, x, batch, src, combine) -> np.ndarray:

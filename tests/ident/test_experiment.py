@@ -122,6 +122,26 @@ def test_missing_files_and_columns(tmp_path):
         read_measurement(tmp_path / "b.mat")
 
 
+def test_a_mat_file_that_crashes_scipy_s_reader_is_one_line(tmp_path, capfd):
+    """One garbled byte, the first matrix's class (double 6 -> sparse 5), makes scipy's C reader crash the
+    interpreter: the file is read apart, so the command says so and exits 2."""
+    from scipy.io import savemat
+
+    from subsoil.cli import main
+
+    savemat(tmp_path / "good.mat", {"t": np.arange(64) / 30.0, "u": np.ones(64), "y": np.zeros(64)})
+    data = bytearray((tmp_path / "good.mat").read_bytes())
+    assert data[144] == 6  # the class byte of t's array flags (after the 128-byte header and two tags)
+    data[144] = 5
+    (tmp_path / "bad.mat").write_bytes(bytes(data))
+    assert main(["identify", str(tmp_path / "bad.mat"), "--period", "4"]) == 2
+    err = capfd.readouterr().err  # the file descriptor: nothing of the crashed child reaches the terminal
+    assert err.startswith(f"subsoil identify: error: {tmp_path / 'bad.mat'}: not a readable MATLAB file (")
+    assert err.count("\n") == 1
+    t, u, y = read_measurement(tmp_path / "good.mat")  # and a good file still reads, through the child
+    assert np.array_equal(t, np.arange(64) / 30.0) and np.array_equal(u, np.ones(64)) and not y.any()
+
+
 def test_settings_errors(tmp_path):
     with pytest.raises(ConfigError, match=r"^unknown identification preset 'nope' \(available: default\)$"):
         load_settings("nope")

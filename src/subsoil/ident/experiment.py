@@ -319,28 +319,82 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {c: data[:, i] for i, c in enumerate(_COLUMNS)}
 
 
-def _read_mat(path: Path) -> dict[str, np.ndarray]:
+#: Longest a MATLAB file may take to read [s]: a garbled size field can send the reader after
+#: gigabytes; a real identification record reads in well under a second.
+MAT_READ_TIMEOUT_S = 60.0
+
+
+def _mat_variables(path: str, conn) -> None:
+    """In a child process: read ``path`` with scipy and send back ``("ok", {t, u, y})`` or ``("error", text)``."""
+    import faulthandler  # noqa: PLC0415
+    import os  # noqa: PLC0415
+
+    # a crash here is reported by the parent in one line: no dump of the child's stack on the terminal
+    faulthandler.disable()
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
     from scipy.io import loadmat  # noqa: PLC0415 (only .mat users pay the import)
     from scipy.io.matlab import MatReadError  # noqa: PLC0415
 
     try:
-        mat = loadmat(str(path))
+        mat = loadmat(path)
     except (MatReadError, ValueError, NotImplementedError, TypeError) as exc:
-        raise DataError(f"{path}: not a readable MATLAB file ({exc})") from None
+        conn.send(("error", f"not a readable MATLAB file ({exc})"))
+        return
     except Exception:  # noqa: BLE001 - scipy's reader fails in its own ways on a cut or garbled file
         # (IndexError past the end of a text file renamed .mat, struct.error, UnboundLocalError, ...):
         # whatever it raises, the file is not one it can read
-        raise DataError(f"{path}: not a readable MATLAB file (truncated or garbled)") from None
+        conn.send(("error", "not a readable MATLAB file (truncated or garbled)"))
+        return
     missing = [c for c in _COLUMNS if c not in mat]
     if missing:
-        raise DataError(f"{path}: missing variable '{missing[0]}' (need t, u, y)")
+        conn.send(("error", f"missing variable '{missing[0]}' (need t, u, y)"))
+        return
     out = {}
     for c in _COLUMNS:
         try:
             out[c] = np.asarray(mat[c], float).ravel()
         except (TypeError, ValueError):
-            raise DataError(f"{path}: variable '{c}' is not numeric") from None
-    return out
+            conn.send(("error", f"variable '{c}' is not numeric"))
+            return
+    conn.send(("ok", out))
+
+
+def _read_mat(path: Path) -> dict[str, np.ndarray]:
+    """The ``t``, ``u``, ``y`` of a MATLAB file, read in a child process.
+
+    scipy's MAT reader runs C code that trusts the file's own element sizes and classes: some single
+    garbled bytes (a matrix's class byte, a name's size) crash the interpreter. Read apart, a crash
+    or a hang is this file's fault and one line, not the end of the command.
+    """
+    import multiprocessing  # noqa: PLC0415
+
+    method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    ctx = multiprocessing.get_context(method)
+    here, there = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_mat_variables, args=(str(path), there), daemon=True)
+    child.start()
+    there.close()
+    got, timed_out = None, False
+    try:
+        if here.poll(MAT_READ_TIMEOUT_S):
+            got = here.recv()
+        else:
+            timed_out = True
+    except EOFError:  # the child died without a word
+        pass
+    finally:
+        here.close()
+        if child.is_alive():
+            child.kill()
+        child.join()
+    if got is None:
+        why = (f"not read within {MAT_READ_TIMEOUT_S:g} s" if timed_out
+               else f"its reader stopped, exit status {child.exitcode}")
+        raise DataError(f"{path}: not a readable MATLAB file (truncated or garbled: {why})")
+    status, value = got
+    if status == "error":
+        raise DataError(f"{path}: {value}")
+    return value
 
 
 def read_measurement(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

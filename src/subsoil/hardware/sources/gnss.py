@@ -29,7 +29,7 @@ from ...runlog.gnss import KNOTS_PER_M_S
 from ...errors import HardwareError
 from .reading import Reading
 
-__all__ = ["NmeaCounts", "NmeaStream", "GnssReceiver", "open_gnss", "GPSD_WATCH"]
+__all__ = ["ReceptionCounts", "NmeaStream", "GnssReceiver", "open_gnss", "GPSD_WATCH"]
 
 #: The gpsd command that turns on raw NMEA pass-through.
 GPSD_WATCH = b'?WATCH={"enable":true,"nmea":true}\n'
@@ -41,7 +41,7 @@ _KEPT = ("GGA", "RMC", "VTG")
 
 
 @dataclass(frozen=True)
-class NmeaCounts:
+class ReceptionCounts:
     """What the reader did with the lines it received."""
 
     kept: int = 0  # valid GGA, RMC and VTG
@@ -126,9 +126,9 @@ class NmeaStream:
         return out
 
     @property
-    def counts(self) -> NmeaCounts:
+    def counts(self) -> ReceptionCounts:
         with self._lock:
-            return NmeaCounts(**self._counts)
+            return ReceptionCounts(**self._counts)
 
 
 class GnssReceiver:
@@ -184,7 +184,7 @@ class GnssReceiver:
         return self.stream.speed
 
     @property
-    def counts(self) -> NmeaCounts:
+    def counts(self) -> ReceptionCounts:
         return self.stream.counts
 
     def close(self) -> None:

@@ -43,7 +43,7 @@ from pyproj import CRS, Transformer
 from ..errors import DataError
 from ..runlog.gnss import parse_nmea, place_cycles
 from ..runlog.reader import RunLogReader
-from .geometry import to_wgs84
+from .geometry import from_wgs84, to_wgs84
 from .model import Grid, TaskData, TimeLog
 from .taskdata import TASKDATA_NAME, write_taskdata
 
@@ -102,8 +102,7 @@ def _boundary(given, easting_m, northing_m, crs: CRS, where: str):
     """The partfield boundary: ``given`` (lon/lat) when it holds any of the positions, else the hull."""
     if given is None:
         return _hull(easting_m, northing_m, crs)
-    lon, lat = Transformer.from_crs(crs, "EPSG:4326", always_xy=True).transform(easting_m, northing_m)
-    if not shapely.contains_xy(given, np.asarray(lon), np.asarray(lat)).any():
+    if not shapely.contains_xy(from_wgs84(given, crs), np.asarray(easting_m), np.asarray(northing_m)).any():
         raise DataError(f"{where}: the boundary holds none of the {np.size(easting_m)} positions: is it this field's?")
     return given
 

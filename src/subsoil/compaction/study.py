@@ -189,7 +189,7 @@ def run_study(s: SurveySettings, mapping: MappingSettings, model: DraughtModel, 
     terrain_seed = seed_of("survey terrain", seed)
     seqs = [tuple(sequence(name, seed, j) for name in ("survey truth", "survey loggers", "survey altitude"))
             for j in range(int(fields))]
-    need = {c.drive for c in CASE_TABLE if c.name in cases or (c.name == "controlled" and NOISE_FREE in cases)}
+    need = {c.drive for c in CASE_TABLE if c.name in _mapped(cases)}
     drives = {"uncontrolled": (None, None), "controlled": (controller, controller_json)}
     if "lqg" in need:
         from ..controllers.lqg import EstimatorLoop  # noqa: PLC0415
@@ -255,6 +255,12 @@ def _survey_field(j: int, s: SurveySettings, mapping: MappingSettings, model: Dr
     return result
 
 
+def _mapped(cases) -> set:
+    """The cases whose maps are drawn: those asked for, and (c) when the noise-free map is (it is drawn
+    from (c)'s samples)."""
+    return set(cases) | ({"controlled"} if NOISE_FREE in cases else set())
+
+
 def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, outputs) -> FieldResult:
     origin = tuple(logs[next(iter(logs))].meta["field_origin_utm"])
     bounds = _bounds(s, origin)
@@ -265,7 +271,7 @@ def _map_cases(s, mapping, model, truth, logs, cases, resolution_m, out, seed, o
     samples_c = None
     grids = {}
     for case in CASE_TABLE:
-        if case.name not in cases and not (case.name == "controlled" and NOISE_FREE in cases):
+        if case.name not in _mapped(cases):
             continue
         samples = process_log(logs[case.drive], model, mapping.processing, reference_depth_m=truth.reference_depth_m,
                               depth_source=case.depth_source)

@@ -208,10 +208,9 @@ class LineRecords:
     frame_pitch_rad: np.ndarray | None = None  # truth, before the IMU's errors
     tine_height_m: np.ndarray | None = None
     body_height_m: np.ndarray | None = None  # the tractor body at the tine (the antenna's ride), truth
-    #: behind the tine-depth estimator: its fixed-lag smoothed depth (m) and that depth's standard
-    #: deviation (m, per record), and the filter's own depth (m), at the records
+    #: behind the tine-depth estimator: its fixed-lag smoothed depth (m) and the filter's own depth
+    #: (m), at the records
     depth_smoothed_m: np.ndarray | None = None
-    depth_smoothed_sd_m: np.ndarray | None = None
     depth_estimated_m: np.ndarray | None = None
 
     def rows(self, start: int, stop: int) -> "LineRecords":
@@ -220,7 +219,7 @@ class LineRecords:
         return LineRecords(self.s_m, self.depth_true_m[start:stop], self.depth_measured_m[start:stop],
                            self.command_v[start:stop], cut(self.lvdt_v), cut(self.ultrasonic_m), self.setpoint_depth_m,
                            cut(self.frame_pitch_rad), cut(self.tine_height_m), cut(self.body_height_m),
-                           cut(self.depth_smoothed_m), self.depth_smoothed_sd_m, cut(self.depth_estimated_m))
+                           cut(self.depth_smoothed_m), cut(self.depth_estimated_m))
 
 
 def drive_lines(sv: SurveyParams, controller, *, seed: int, fields: int = 1, machine=None, field=None,
@@ -317,8 +316,7 @@ def _drive_estimator_loop(sv, loop, machine, field, batch: int, seed: int, kwarg
         return res, {}
     out = smooth(loop.model, source.given, np.array(commands), lag_samples(lag_s, 1.0 / fs))
     decim = round(fs / sv.log_rate)  # run_pass records every decim-th control sample from the first
-    return res, {"depth_smoothed_m": out.depth_m[:, ::decim], "depth_smoothed_sd_m": np.sqrt(out.variance_m2[::decim]),
-                 "depth_estimated_m": out.filtered_m[:, ::decim]}
+    return res, {"depth_smoothed_m": out.depth_m[:, ::decim], "depth_estimated_m": out.filtered_m[:, ::decim]}
 
 
 def _start_time(sv: SurveyParams) -> _dt.datetime:

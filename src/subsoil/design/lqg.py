@@ -151,8 +151,7 @@ def doubling_dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *,
     eye = np.eye(n)
     for _ in range(max_iter):
         W = eye + Gk @ Hk
-        WA = np.linalg.solve(W, Ak)              # W^-1 A_k
-        WG = np.linalg.solve(W, Gk)              # W^-1 G_k
+        WA, WG = np.hsplit(np.linalg.solve(W, np.hstack([Ak, Gk])), 2)  # W^-1 A_k, W^-1 G_k: one factorisation
         H_next = Hk + Ak.T @ Hk @ WA
         Gk = Gk + Ak @ WG @ Ak.T
         Ak = Ak @ WA

@@ -307,13 +307,14 @@ def _fit_stages(target, lo: float, hi: float, dx_m: float, leak: float, stages: 
     corners = np.geomspace(lo, hi, int(stages))
     poles = np.exp(-2.0 * math.pi * corners * dx_m)
     n = np.geomspace(lo, hi, _FIT_POINTS)
-    basis = _stage_psd(n, dx_m, leak, poles) / target(n)[:, None]
+    psd = target(n)
+    basis = _stage_psd(n, dx_m, leak, poles) / psd[:, None]
     var, _ = nnls(basis, np.ones(n.size))
     if not np.any(var > 0):
         raise ModelError("no ground model fits the field's spectrum")
     misfit = float(np.sqrt(np.mean((10.0 * np.log10(np.maximum(basis @ var, 1e-30))) ** 2)))
     keep = var > 0  # a stage the fit leaves at zero carries nothing: no state for it
-    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit, float(trapezoid(target(n), n)))
+    return GroundShaping(leak, poles[keep], var[keep], (lo, hi), misfit, float(trapezoid(psd, n)))
 
 
 def gauss_markov(error: WheelErrorParams, dx_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

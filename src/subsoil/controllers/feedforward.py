@@ -30,6 +30,7 @@ no planned motion there is no feed-forward at all, so a run at one set point is 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -64,7 +65,7 @@ class HitchInverse:
         """From a machine preset's ``[hitch]`` (:class:`~subsoil.plant.hitch.HitchParams`)."""
         return cls(float(hitch.height_per_volt), float(hitch.k0k), float(hitch.tau))
 
-    @property
+    @functools.cached_property
     def speed_per_volt(self) -> float:
         """``g_v = k_h K0K / tau``: tool speed per volt of set point ahead of the hitch's position [m/s/V]."""
         return self.height_per_volt * self.k0k / self.tau

@@ -119,15 +119,13 @@ class SetpointFollower:
         self._depths = zones.depths
         self.outside_m = float(self._depths.min())
         self._span = float(self._depths.max() - self.outside_m)
-        self.setpoint_m = float(setpoint_m)
         self.accel_limit = float(ramp_accel_m_s2)
         if not self.accel_limit > 0:
             raise DataError(f"the set point's acceleration limit must be > 0 m/s^2, got {ramp_accel_m_s2!r}")
         # the shaping window: N cycles of the rate-limited plan averaged (module docstring)
         self.window = max(1, math.ceil(2.0 * self.rate / (self.accel_limit * self.period) - 1e-9))
         self._plan: deque[float] = deque(maxlen=self.window)
-        self._rate = 0.0
-        self.motion = SetpointMotion(self.setpoint_m)
+        self.motion = SetpointMotion(float(setpoint_m))
         self._fwd = None  # WGS 84 -> the prescription's CRS, made at the first fix
         self._fix = None  # (t_s, easting, northing) of the tine at the last fix
         self._course = None  # unit vector (east, north)
@@ -136,7 +134,13 @@ class SetpointFollower:
         self._err_measured, self._err_true, self._steady = array("d"), array("d"), array("b")
         self._last_sp = math.nan
 
+    @property
+    def setpoint_m(self) -> float:
+        """The set point of the last cycle [m] (its motion's depth)."""
+        return self.motion.depth_m
+
     # --- the prescription ---------------------------------------------------------------------
+
     def depth_at(self, x, y) -> np.ndarray:
         """Prescribed depth [m] at points (the deepest zone holding each; the shallowest depth off them)."""
         import shapely  # noqa: PLC0415
@@ -220,7 +224,7 @@ class SetpointFollower:
         goal = self.target(pos[0], pos[1], self._course or (0.0, 0.0), speed, hold)
         if not self._started:  # the tine goes in at the prescribed depth: no ramp from the run's set point
             self._plan.extend([goal] * self.window)
-            self.setpoint_m, self._started = goal, True
+            self._started = True
             self.motion = SetpointMotion(goal)
             return self.motion
         step = self.rate * self.period
@@ -229,9 +233,8 @@ class SetpointFollower:
         lo, hi = min(self._plan), max(self._plan)
         # a held plan is the zone's depth exactly (a mean of equal numbers need not be)
         sp = lo if lo == hi else math.fsum(self._plan) / self.window
-        rate = (sp - self.setpoint_m) / self.period
-        self.motion = SetpointMotion(sp, rate, (rate - self._rate) / self.period)
-        self.setpoint_m, self._rate = sp, rate
+        rate = (sp - self.motion.depth_m) / self.period
+        self.motion = SetpointMotion(sp, rate, (rate - self.motion.rate_m_s) / self.period)
         return self.motion
 
     # --- how well the tine followed -----------------------------------------------------------

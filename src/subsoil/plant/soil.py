@@ -205,8 +205,7 @@ def realise_soil_line(soil: SoilParams, x0_m: float, dx_m: float, n: int, *, rng
     if not (math.isfinite(x0_m) and math.isfinite(dx_m) and dx_m > 0 and int(n) >= 1):
         raise DataError("realise_soil_line: need a finite start, a spacing > 0 and at least one point")
     out = []
-    for which in ("rho", "w"):
-        model, mean = _field(soil, which, 1)
+    for model, mean in _line_models(soil):
         if model.var == 0.0:
             out.append(np.full(int(n), mean))
             continue

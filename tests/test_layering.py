@@ -9,7 +9,7 @@ The nodes are the top-level pieces of the package (``plant``, ``machine``, ``har
 allowed order, from the bottom up (:data:`LAYERS`); a piece imports only from layers below its own:
 
 1. ``errors``
-2. ``config``, ``csvtable``, ``lti``, ``figure_file`` (the one figure writer)
+2. ``config``, ``csvtable``, ``lti``, ``figure_file`` (the one figure writer), ``threads``
 3. ``plant`` (the soil's draught physics included), ``runlog``
 4. ``sensors``
 5. ``machine`` (gathers the plant's and the sensors' parameters)
@@ -38,7 +38,7 @@ ROOT = Path(subsoil.__file__).parent
 
 LAYERS = (
     ("errors",),
-    ("config", "csvtable", "lti", "figure_file"),
+    ("config", "csvtable", "lti", "figure_file", "threads"),
     ("plant", "runlog"),
     ("sensors",),
     ("machine",),

@@ -41,7 +41,6 @@ weighting is used instead, with a warning, and the variance band is NaN.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -51,6 +50,7 @@ from scipy.spatial import cKDTree
 
 from ..config import param
 from ..errors import DataError
+from ..threads import cpus
 
 __all__ = ["KrigingParams", "Variogram", "fit_variogram", "krige_points", "MapGrid", "grid_axes", "krige_grid",
            "idw_points", "default_workers"]
@@ -147,10 +147,7 @@ def _neighbourhoods(x_m, y_m, values, targets_x, targets_y, neighbours: int, max
 
 def default_workers() -> int:
     """Threads the kriging uses by default: the CPUs this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return cpus()
 
 
 def krige_points(x_m, y_m, values, targets_x, targets_y, model: gs.CovModel, neighbours: int,

@@ -34,13 +34,13 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing
-import os
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..threads import cpus
 from .kriging import MapGrid, krige_grid
 from .mapping import check_map_options, map_samples, output_folder, write_products
 from .model import DraughtModel
@@ -119,11 +119,7 @@ def _bounds(s: SurveySettings, origin) -> tuple[float, float, float, float]:
 def default_workers(fields: int) -> int:
     """Worker processes of a study of ``fields`` fields: one per CPU this process may run on, at most
     one per field (a single field runs in this process)."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        cpus = os.cpu_count() or 1
-    return max(1, min(int(fields), cpus))
+    return max(1, min(int(fields), cpus()))
 
 
 class _InThisProcess:

@@ -15,14 +15,13 @@ Heights are in metres, up; ``x`` is distance along the pass (m).
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import fft, ndimage, special
 
 from ..errors import ModelError
+from ..threads import cpus, on_threads, row_blocks
 from .field import ClodParams, ContactParams, FieldParams, RutParams, StepParams, StubbleParams, SurfaceParams
 
 __all__ = [
@@ -39,8 +38,6 @@ LAYERS = ("soil", "tyre", "clods", "stubble", "sinkage")
 
 #: Fields synthesised at once (bounds the spectra's temporaries to a few MiB).
 _SYNTH_BLOCK = 32
-#: Threads of the inverse FFTs (each field's transform is its own, so the numbers do not depend on it).
-_WORKERS = min(2, os.cpu_count() or 1)
 #: Fields a thread draws at least when a batch is drawn on several (fewer do not repay starting one).
 _FIELDS_PER_THREAD = 64
 
@@ -160,7 +157,8 @@ def synthesise_profiles(
     # a block of fields at a time keeps the spectra's temporaries small (the rows are independent)
     raw = np.empty((min(batch, _SYNTH_BLOCK), 2, n_k.size))
     # a few fields' transforms do not repay a second worker
-    workers = _WORKERS if batch >= _FIELDS_PER_THREAD else 1
+    # (each field's transform is its own, so the numbers do not depend on the workers)
+    workers = cpus() if batch >= _FIELDS_PER_THREAD else 1
     # the spectra, their lines outside the band zero for every block
     spectra = np.zeros((2, min(batch, _SYNTH_BLOCK), n_k.size), complex)
     for r0 in range(0, batch, _SYNTH_BLOCK):
@@ -605,13 +603,11 @@ def realise_fields(
     gens = list(generators)
     if not gens or not all(isinstance(g, np.random.Generator) for g in gens):
         raise ModelError("realise_fields needs a non-empty list of numpy.random.Generator, one per field")
-    threads = min(_WORKERS, len(gens) // _FIELDS_PER_THREAD)
-    if threads < 2:
+    blocks = row_blocks(len(gens), _FIELDS_PER_THREAD)
+    if len(blocks) < 2:
         return _realise(field, length_m, _FieldStreams(gens), dx, lead_m)
-    # Each field is drawn from its own generator and prepared row by row, so a part of the batch drawn
-    # on its own is those rows of the whole: the parts are drawn on threads (numpy, scipy.fft and the
-    # generators release the interpreter while they work) and stacked.
-    cut = np.linspace(0, len(gens), threads + 1).round().astype(int)
+    # Each field is drawn from its own generator and prepared row by row, so a block of the batch drawn
+    # on its own is those rows of the whole: the blocks are drawn on threads and stacked.
     layers = {}
 
     def part(a: int, b: int) -> np.ndarray:
@@ -621,8 +617,7 @@ def realise_fields(
             layers.setdefault(name, np.empty((len(gens), arr.shape[1])))[a:b] = arr
         return surface.x
 
-    with ThreadPoolExecutor(threads) as pool:
-        grids = list(pool.map(part, cut[:-1], cut[1:]))
+    grids = on_threads(part, blocks)
     return FieldSurface(x=grids[0], **layers)
 
 

@@ -19,12 +19,12 @@ costs one slice.
 
 from __future__ import annotations
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
+
+from ..threads import on_threads, row_blocks
 
 __all__ = ["BatchRNG", "Stream", "STREAMS", "sequence", "generator", "seed_of", "field_generators"]
 
@@ -106,24 +106,17 @@ def field_generators(seed: int | None, runs: int) -> list[np.random.Generator]:
 
 #: Fields a thread draws at least when a batch's draws are shared between threads.
 _FIELDS_PER_THREAD = 64
-_THREADS = min(2, os.cpu_count() or 1)
 
 
 def _fill_rows(fill, gens: list[np.random.Generator], out: np.ndarray) -> None:
-    """``fill(gens[i], out[i])`` for every field; a large batch on two threads, half the fields each
+    """``fill(gens[i], out[i])`` for every field; a large batch on threads, a block of fields each
     (every generator is drawn by one thread only, so the numbers are those of one thread)."""
-    threads = min(_THREADS, len(gens) // _FIELDS_PER_THREAD)
 
     def rows(a: int, b: int) -> None:
         for i in range(a, b):
             fill(gens[i], out[i])
 
-    if threads < 2:
-        rows(0, len(gens))
-        return
-    cut = np.linspace(0, len(gens), threads + 1).round().astype(int)
-    with ThreadPoolExecutor(threads) as pool:
-        list(pool.map(rows, cut[:-1], cut[1:]))
+    on_threads(rows, row_blocks(len(gens), _FIELDS_PER_THREAD))
 
 
 class _Stream:

@@ -1,0 +1,53 @@
+"""Threads: how many CPUs this process may use, and work shared between threads.
+
+numpy's ufuncs, ``scipy.fft`` and numpy's random generators release the interpreter while they work,
+so the rows of a batch (fields, kriging nodes) computed on threads run on several cores. Each row is
+computed by one thread from its own inputs (a field from its own generator), so the numbers do not
+depend on how the rows are shared: :func:`row_blocks` only decides who computes which.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
+
+__all__ = ["cpus", "row_blocks", "on_threads", "run_tasks"]
+
+T = TypeVar("T")
+
+
+def cpus() -> int:
+    """The CPUs this process may run on (its affinity on Linux, else the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def row_blocks(rows: int, least_per_thread: int, threads: int | None = None) -> list[tuple[int, int]]:
+    """``rows`` cut into contiguous ``(start, stop)`` blocks, one per thread: as many as have at least
+    ``least_per_thread`` rows each (fewer do not repay starting a thread), at most ``threads``
+    (default :func:`cpus`), their sizes within one row of each other. Always at least one block."""
+    most = cpus() if threads is None else max(1, int(threads))
+    n = max(1, min(most, int(rows) // max(1, int(least_per_thread))))
+    cut = [round(i * rows / n) for i in range(n + 1)]
+    return list(zip(cut[:-1], cut[1:]))
+
+
+def on_threads(work: Callable[[int, int], T], blocks: list[tuple[int, int]]) -> list[T]:
+    """``work(start, stop)`` for each block, in order; on one thread per block when there are several."""
+    if len(blocks) < 2:
+        return [work(a, b) for a, b in blocks]
+    with ThreadPoolExecutor(len(blocks)) as pool:
+        return list(pool.map(lambda block: work(*block), blocks))
+
+
+def run_tasks(tasks: Mapping[str, Callable[[], T]], threads: int) -> dict[str, T]:
+    """Each task's result by name; on up to ``threads`` threads (1: in this thread, in order)."""
+    threads = max(1, min(int(threads), len(tasks)))
+    if threads < 2:
+        return {name: task() for name, task in tasks.items()}
+    with ThreadPoolExecutor(threads) as pool:
+        return dict(zip(tasks, pool.map(lambda task: task(), tasks.values())))

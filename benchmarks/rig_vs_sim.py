@@ -4,7 +4,10 @@ For each hardware backend (``isobus`` over the rig's slcan adapter, ``analog`` t
 ``subsoil rig`` process serves the twin and ``subsoil run`` drives it in real time; ``subsoil run
 --backend sim --fast`` drives the same twin (field, seed, speed) on a virtual clock, as the same
 machine: for ``isobus`` a tractor commanded over ISOBUS (``--command-link isobus``: the hitch command
-message every 100 ms in 0.4 % steps), for ``analog`` an analogue valve (``direct``). The depth figures
+message every 100 ms in 0.4 % steps) whose sensors come from the rig's CAN sensor module
+(``--sensor-link can --sensors rig-can``: 20 ms frames in the DBC's steps, held in between), for
+``analog`` an analogue valve with its sensors read directly. The sim with the command link alone
+(``sim-isobus``) is run too, so the sensor link's own share shows. The depth figures
 (range, robust range and SD of the measured depth after the settling time, ``sim/metrics.py``) must
 agree within 10 %; each log is then mapped with ``subsoil map`` (GeoTIFF and GeoPackage). The
 ``isobus`` rig is also shown against the direct sim run: the difference the message itself makes.
@@ -15,7 +18,9 @@ agree within 10 %; each log is then mapped with ``subsoil map`` (GeoTIFF and Geo
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -30,8 +35,10 @@ from subsoil.sim.metrics import depth_metrics
 from subsoil.sim.settings import load_sim_settings
 
 FIGURES = ("range_m", "robust_range_m", "std_m")
-#: The sim run of the same machine as each rig backend (``--command-link``).
-SIM_OF = {"isobus": "sim-isobus", "analog": "sim"}
+#: The sim runs: name -> (--command-link, --sensor-link).
+SIMS = {"sim": ("direct", "direct"), "sim-isobus": ("isobus", "direct"), "sim-isobus-can": ("isobus", "can")}
+#: The sim run of the same machine as each rig backend.
+SIM_OF = {"isobus": "sim-isobus-can", "analog": "sim"}
 
 
 def cli(*argv: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -98,19 +105,25 @@ def main() -> None:
     p.add_argument("--backends", nargs="+", default=["isobus", "analog"], choices=["isobus", "analog"])
     p.add_argument("--keep", default=None, metavar="DIR", help="keep the logs and rig records here")
     args = p.parse_args()
+    # the box may be shared: the load the runs had is part of the figures
+    began, load_before = _dt.datetime.now(_dt.timezone.utc), os.getloadavg()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(args.keep or d)
         tmp.mkdir(parents=True, exist_ok=True)
-        logs = {}
-        for name, link in (("sim", "direct"), ("sim-isobus", "isobus")):
-            logs[name] = tmp / f"{name}.sqlite"
-            out = cli("run", "--fast", "--seed", str(args.seed), "--controller", args.controller, "--duration",
-                      str(args.duration), "--command-link", link, "--log", str(logs[name]), "--json")
-            if out.returncode != 0:
-                raise SystemExit(out.stderr)
         from subsoil.hardware.rig.settings import load_rig
 
-        step_rate = load_rig().twin.step_rate
+        rig = load_rig()
+        step_rate = rig.twin.step_rate
+        logs = {}
+        for name, (command_link, sensor_link) in SIMS.items():
+            logs[name] = tmp / f"{name}.sqlite"
+            # the sensor module the rig emulates: its sensors preset's CAN channels
+            sensors = ["--sensors", rig.can.sensors] if sensor_link == "can" else []
+            out = cli("run", "--fast", "--seed", str(args.seed), "--controller", args.controller, "--duration",
+                      str(args.duration), "--command-link", command_link, "--sensor-link", sensor_link, *sensors,
+                      "--log", str(logs[name]), "--json")
+            if out.returncode != 0:
+                raise SystemExit(out.stderr)
         rigs = {b: on_rig(tmp, b, args) for b in args.backends}
         figs = {name: figures(log) for name, log in logs.items()}
         figs.update({b: figures(log, truth, step_rate) for b, (log, truth) in rigs.items()})
@@ -119,19 +132,21 @@ def main() -> None:
         ok = True
         for which in ("measured", "true"):
             print(f"{which} depth:")
-            print(f"  {'backend':<10} {'cycles':>6} {'auto':>5} " + " ".join(f"{k[:-2]:>12}" for k in FIGURES)
+            print(f"  {'backend':<14} {'cycles':>6} {'auto':>5} " + " ".join(f"{k[:-2]:>12}" for k in FIGURES)
                   + "   ratio to its sim (range, robust, sd)   ratio to the direct sim")
             for name, f in figs.items():
                 m = f[which]
                 ratios = {ref: [m[k] / figs[ref][which][k] for k in FIGURES] for ref in (SIM_OF.get(name, name), "sim")}
                 ok &= name not in SIM_OF or all(abs(r - 1) <= 0.10 for r in ratios[SIM_OF[name]])
                 own = ", ".join(f"{r:.3f}" for r in ratios[SIM_OF.get(name, name)]) if name in SIM_OF else "-"
-                print(f"  {name:<10} {f['cycles']:>6} {f['auto']:>5.2f} " + " ".join(f"{m[k] * 1e3:>9.2f} mm" for k in FIGURES)
+                print(f"  {name:<14} {f['cycles']:>6} {f['auto']:>5.2f} " + " ".join(f"{m[k] * 1e3:>9.2f} mm" for k in FIGURES)
                       + f"   {own:<37}  " + ", ".join(f"{r:.3f}" for r in ratios["sim"]))
         for name, log in logs.items():
             out = cli("map", str(log), "--out", str(tmp / f"map-{name}"), "--json")
             files = sorted(p.name for p in (tmp / f"map-{name}").iterdir()) if out.returncode == 0 else out.stderr.strip()
             print(f"map {name}: {files}")
+        print(f"{began:%Y-%m-%d %H:%M}-{_dt.datetime.now(_dt.timezone.utc):%H:%M} UTC; load average (1, 5, 15 min) "
+              f"{', '.join(f'{x:.2f}' for x in load_before)} before, {', '.join(f'{x:.2f}' for x in os.getloadavg())} after")
         print("each rig backend within 10 % of the sim backend of the same machine:", "yes" if ok else "NO")
 
 

@@ -67,6 +67,25 @@ def test_a_sim_run_as_an_isobus_tractor_logs_its_command_link_and_moves_the_hitc
     assert not np.array_equal(direct["depth_measured_m"], linked["depth_measured_m"])
 
 
+def test_a_sim_run_with_the_can_sensor_link_logs_it_and_reads_the_module_s_frames(tmp_path, capsys):
+    logs = {}
+    for link in ("direct", "can"):
+        logs[link] = tmp_path / f"{link}.sqlite"
+        extra = ["--sensors", "rig-can"] if link == "can" else []
+        run_json(capsys, ["run", "--fast", "--duration", "1", "--seed", "5", "--sensor-link", link, *extra,
+                          "--log", str(logs[link]), "--json"])
+    meta = {}
+    for link, log in logs.items():
+        with RunLogReader(log) as r:
+            meta[link], cycles = r.meta["metadata"], r.cycles()
+        if link == "can":
+            # the LVDT as the module sends it: on the DBC signal's 1 mV steps
+            lvdt = cycles["lvdt_v"]
+            assert np.allclose(lvdt * 1000, np.round(lvdt * 1000), atol=1e-6, rtol=0)
+    assert meta["direct"]["sensor_link"] == "direct" and "sensors_preset" not in meta["direct"]
+    assert (meta["can"]["sensor_link"], meta["can"]["sensors_preset"]) == ("can", "rig-can")
+
+
 def test_replay_of_a_sim_log_is_identical(sim_log, capsys):
     obj = run_json(capsys, ["run", "--backend", "replay", "--replay", str(sim_log), "--log", "none", "--json"])
     assert obj["cycles"] == 60
@@ -134,8 +153,6 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
     (["run", "--backend", "analog"],
      "subsoil run: error: --backend analog needs --sensors PRESET: the sensors preset of the tractor's sensors "
      "(LVDT and hitch position; e.g. a copy of iio-ads1115)"),
-    (["run", "--fast", "--sensors", "rig-can"],
-     "subsoil run: error: --sensors applies to --backend isobus or analog only, not sim"),
     (["run", "--backend", "analog", "--sensors", "rig-iio", "--interface", "slcan"],
      "subsoil run: error: --interface applies to --backend isobus only, not analog"),
     (["run", "--fast", "--setpoint", "5"], "subsoil run: error: --setpoint 5 m must be shallower than the safety "
@@ -150,6 +167,17 @@ def test_isobus_virtual_end_to_end(tmp_path, capsys):
     (["run", "--fast", "--replay", "x.sqlite"], "subsoil run: error: --replay applies to --backend replay only, not sim"),
     (["run", "--backend", "isobus", "--command-link", "isobus"],
      "subsoil run: error: --command-link applies to --backend sim only, not isobus"),
+    (["run", "--backend", "isobus", "--sensor-link", "can"],
+     "subsoil run: error: --sensor-link applies to --backend sim only, not isobus"),
+    (["run", "--fast", "--sensor-link", "can"],
+     "subsoil run: error: --sensor-link can needs --sensors PRESET: the sensors preset whose CAN channels the "
+     "sensor module carries (e.g. rig-can, what the rig's module sends)"),
+    (["run", "--fast", "--sensors", "rig-can"],
+     "subsoil run: error: --sensors has no use with --backend sim without --sensor-link can: the twin's sensors "
+     "are read directly"),
+    (["run", "--fast", "--sensor-link", "can", "--sensors", "rig-iio"],
+     "subsoil run: error: sensors preset 'rig-iio': no channel comes from 'can', so a CAN sensor link carries "
+     "nothing"),
     (["run", "--fast", "--interface", "virtual"],
      "subsoil run: error: --interface applies to --backend isobus only, not sim"),
     (["run", "--backend", "replay", "--replay", "x.sqlite", "--seed", "0"],

@@ -34,6 +34,8 @@ def test_every_declared_option_is_a_run_option_and_the_common_ones_reach_every_b
     ("sim", RunOptions(replay="x.sqlite"), "--replay applies to --backend replay only, not sim"),
     ("replay", RunOptions(fast=True), "--fast applies to --backend sim only, not replay"),
     ("isobus", RunOptions(command_link="isobus"), "--command-link applies to --backend sim only, not isobus"),
+    ("analog", RunOptions(sensor_link="can"), "--sensor-link applies to --backend sim only, not analog"),
+    ("replay", RunOptions(sensors="rig-can"), "--sensors applies to --backend sim or isobus or analog only, not replay"),
 ])
 def test_an_option_the_backend_does_not_read_is_refused(backend, options, message):
     with pytest.raises(ConfigError) as err:

@@ -7,6 +7,7 @@ Examples::
 
     subsoil run --controller ctrl.json --duration 60 --log run.sqlite            # twin, real time
     subsoil run --controller none --fast --duration 120 --log sim.sqlite --json   # twin, flat out
+    subsoil run --fast --command-link isobus --sensor-link can --sensors rig-can  # twin as the rig's machine
     subsoil run --backend isobus --interface virtual --controller ctrl.json --duration 10
     subsoil run --backend isobus --interface socketcan --channel can0 --sensors my-sensors.toml
     subsoil run --backend analog --sensors my-iio-sensors.toml --controller ctrl.json
@@ -29,7 +30,7 @@ from pathlib import Path
 
 from ..config import default_preset
 from ..errors import ConfigError, DataError, SpecError
-from ..hardware.registry import BACKENDS, COMMAND_LINKS, INTERFACES, RunOptions
+from ..hardware.registry import BACKENDS, COMMAND_LINKS, INTERFACES, SENSOR_LINKS, RunOptions
 from ._common import add_json, add_preset, check_positive, emit, progress, seed_number
 
 
@@ -47,7 +48,8 @@ def register(sub) -> None:
     p.add_argument("--channel", default=None, metavar="NAME",
                    help="CAN channel (default: 'subsoil' virtual, can0 socketcan; slcan: the serial port)")
     p.add_argument("--sensors", default=None, metavar="NAME|FILE",
-                   help="sensors preset of the machine's sensors (isobus on a real bus, analog)")
+                   help="sensors preset of the machine's sensors (isobus on a real bus, analog; sim with "
+                        "--sensor-link can: the channels its sensor module carries)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="control rate (default: the controller's fs, else the realtime preset)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -63,6 +65,10 @@ def register(sub) -> None:
     p.add_argument("--command-link", default=None, choices=COMMAND_LINKS,
                    help="sim: how the twin's hitch gets the command: direct (an analogue valve, the default) or "
                         "isobus (an ISOBUS tractor: the hitch command message every 100 ms, in 0.4 %% steps)")
+    p.add_argument("--sensor-link", default=None, choices=SENSOR_LINKS,
+                   help="sim: how the twin's sensors reach the loop: direct (read every cycle, the default) or can "
+                        "(the --sensors preset's CAN channels as its sensor module sends them: every DBC cycle time, "
+                        "20 ms, in the DBC signal's steps, held until the next frame)")
     p.add_argument("--replay", default=None, metavar="LOG", help="replay backend: the run log to feed back")
     p.add_argument("--realtime", default="default", metavar="NAME|FILE", help="realtime preset (loop, safety, bus)")
     p.add_argument("--force", action="store_true",
@@ -157,8 +163,8 @@ def run(args) -> int:
         return _run(args, stack)
 
 
-_OPTION_NAMES = ("rate", "duration", "setpoint", "field", "speed", "seed", "fast", "command_link", "replay",
-                 "interface", "channel", "sensors")
+_OPTION_NAMES = ("rate", "duration", "setpoint", "field", "speed", "seed", "fast", "command_link", "sensor_link",
+                 "replay", "interface", "channel", "sensors")
 
 
 def _options(args, controller: dict | None) -> RunOptions:

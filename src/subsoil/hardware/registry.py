@@ -15,7 +15,8 @@ backends that do read it. An option's name is the command line's flag without ``
 backend   machine                                                   options (besides the common)
 ========= ========================================================= ==============================
 sim       the digital twin (:mod:`subsoil.hardware.sim`)            field, speed, seed, fast,
-                                                                    command_link
+                                                                    command_link, sensor_link,
+                                                                    sensors
 replay    a recorded run log fed back (:mod:`.replay`)              replay
 isobus    hitch over ISOBUS (:mod:`.isobus`); ``virtual``: an       interface, channel, sensors
           in-process simulated tractor, else the sensors preset
@@ -37,7 +38,7 @@ from dataclasses import dataclass, field
 from ..errors import ConfigError, DataError
 
 __all__ = ["RunOptions", "RunContext", "BuiltBackend", "BackendEntry", "BACKENDS", "COMMON_OPTIONS",
-           "INTERFACES", "COMMAND_LINKS", "DEFAULT_DURATION_S", "register_backend", "backend_names", "backends_reading",
+           "INTERFACES", "COMMAND_LINKS", "SENSOR_LINKS", "DEFAULT_DURATION_S", "register_backend", "backend_names", "backends_reading",
            "check_options", "open_backend"]
 
 #: Run length when none is given (s): a minute of work.
@@ -46,6 +47,9 @@ DEFAULT_DURATION_S = 60.0
 INTERFACES = ("virtual", "socketcan", "slcan")
 #: How the sim backend's hitch receives the command: ``direct`` (an analogue valve) or ``isobus``.
 COMMAND_LINKS = ("direct", "isobus")
+#: How the sim backend's sensors reach the loop: ``direct`` (each cycle, as wired) or ``can`` (the CAN
+#: channels of the sensors preset in its sensor module's frames).
+SENSOR_LINKS = ("direct", "can")
 #: Options every backend reads.
 COMMON_OPTIONS = ("controller", "rate", "duration", "setpoint")
 
@@ -68,6 +72,7 @@ class RunOptions:
     seed: int | None = None
     fast: bool = False
     command_link: str | None = None
+    sensor_link: str | None = None
     replay: str | None = None
     interface: str | None = None
     channel: str | None = None
@@ -226,6 +231,7 @@ def _build_sim(options: RunOptions, ctx: RunContext) -> BuiltBackend:
     speed = options.speed or rt.sim.speed
     seed = fresh_seed(options.seed)
     field_name = options.field or default_preset("field")
+    sensor_link = _sensor_link(options)  # refused before the twin is built
     fld = load_field(field_name)
     length = pass_length_m(speed, duration, rate)
     ctx.progress(f"subsoil run: building the twin ({field_name}, {length:.1f} m, seed {seed})")
@@ -233,12 +239,15 @@ def _build_sim(options: RunOptions, ctx: RunContext) -> BuiltBackend:
     start_utc = _dt.datetime.now(_dt.timezone.utc)
     gnss = SimGnss(rt.sim, start_utc, speed, seed)
     backend = SimBackend(twin, 1.0 / rate, gnss=gnss, imu=machine.frame_imu,
-                         imu_rng=generator("frame imu", seed), command_link=_command_link(options, ctx))
+                         imu_rng=generator("frame imu", seed), command_link=_command_link(options, ctx),
+                         sensor_link=sensor_link)
     ctx.stack.callback(backend.close)
+    meta = {"start_time": start_utc.isoformat(), "field": field_name, "speed_m_s": speed, "seed": seed,
+            "command_link": options.command_link or "direct", "sensor_link": options.sensor_link or "direct"}
+    if options.sensors:
+        meta["sensors_preset"] = options.sensors
     return BuiltBackend(backend, rate, setpoint, backend.conversion(), ctrl, duration,
-                        virtual_clock=VirtualClock() if options.fast else None,
-                        meta={"start_time": start_utc.isoformat(), "field": field_name, "speed_m_s": speed,
-                              "seed": seed, "command_link": options.command_link or "direct"})
+                        virtual_clock=VirtualClock() if options.fast else None, meta=meta)
 
 
 def _command_link(options: RunOptions, ctx: RunContext):
@@ -251,6 +260,32 @@ def _command_link(options: RunOptions, ctx: RunContext):
     from .isobus import HeldCommand  # noqa: PLC0415
 
     return HeldCommand(ctx.realtime.isobus)
+
+
+def _sensor_link(options: RunOptions):
+    """The sim's sensor link: None (direct), or the sensor module's frames of the ``--sensors`` preset's CAN
+    channels, on the twin's plant step; a message without a DBC cycle time is sent as often as the rig's
+    module sends it (every step of the rig's twin, the rig preset's ``step_rate``). Refuses a link
+    without a preset, and a preset without the link (it would be ignored)."""
+    link = options.sensor_link or "direct"
+    if link not in SENSOR_LINKS:
+        raise ConfigError(f"--sensor-link {link!r}: must be one of {', '.join(SENSOR_LINKS)}")
+    if link == "direct":
+        if options.sensors:
+            raise ConfigError("--sensors has no use with --backend sim without --sensor-link can: the twin's sensors "
+                              "are read directly")
+        return None
+    if not options.sensors:
+        raise ConfigError("--sensor-link can needs --sensors PRESET: the sensors preset whose CAN channels the "
+                          "sensor module carries (e.g. rig-can, what the rig's module sends)")
+    from ..sim.settings import load_sim_settings  # noqa: PLC0415
+    from .rig.settings import load_rig  # noqa: PLC0415
+    from .sources import load_sensors  # noqa: PLC0415
+    from .sources.can_module import HeldReadings  # noqa: PLC0415
+
+    # the twin steps at the simulation preset's plant rate (SimBackend checks the link has its step)
+    return HeldReadings(load_sensors(options.sensors), step_s=1.0 / load_sim_settings().plant_rate,
+                        fallback_period_s=1.0 / load_rig().twin.step_rate)
 
 
 # --- replay -------------------------------------------------------------------------------------------
@@ -379,7 +414,8 @@ def _build_analog(options: RunOptions, ctx: RunContext) -> BuiltBackend:
 
 
 register_backend(BackendEntry("sim", "the digital twin, in real time or faster (--fast)",
-                              ("field", "speed", "seed", "fast", "command_link"), _build_sim))
+                              ("field", "speed", "seed", "fast", "command_link", "sensor_link", "sensors"),
+                              _build_sim))
 register_backend(BackendEntry("isobus", "a tractor's hitch over ISOBUS (CAN)", ("interface", "channel", "sensors"),
                               _build_isobus))
 register_backend(BackendEntry("analog", "a hitch valve driven by a voltage from an IIO DAC", ("sensors",),

@@ -17,6 +17,14 @@ The command reaches the twin's hitch at once, as a voltage to an analogue valve 
 tractor). With a ``command_link`` (:class:`~subsoil.hardware.isobus.HeldCommand`) the twin is a
 tractor commanded over ISOBUS instead: the hitch gets a new set point only when the command message
 goes out, every 100 ms, in the message's 0.4 % steps.
+
+The sensors are read from the twin at each cycle, as wired to the computer. With a ``sensor_link``
+(:class:`~subsoil.hardware.sources.can_module.HeldReadings`) the channels a sensors preset carries on
+CAN come instead as that preset's sensor module sends them: sampled from the twin every DBC cycle time
+(20 ms) from the start, in the DBC's steps, and held until the next frame, so a cycle reads values up to
+a frame old; the twin's pass is the same number for number (it is only sampled between the cycles).
+The values a module's channels take are the twin's (:func:`channel_values`), as the rig sends them; the
+other readings (GNSS, a frame IMU's heave, the hitch's end-stop report) stay direct.
 """
 
 from __future__ import annotations
@@ -30,7 +38,7 @@ from pyproj import Transformer
 from .backend import SensorFrame
 from .convert import DepthConversion
 
-__all__ = ["SimBackend", "SimGnss", "pass_length_m"]
+__all__ = ["SimBackend", "SimGnss", "channel_values", "pass_length_m"]
 
 
 def pass_length_m(speed_m_s: float, duration_s: float, rate_hz: float) -> float:
@@ -38,6 +46,17 @@ def pass_length_m(speed_m_s: float, duration_s: float, rate_hz: float) -> float:
     than the run (two control periods at ``rate_hz``), so the duration, not the field, ends it. The HIL
     rig draws the same, so a run on the rig drives the field a sim run of that duration drives."""
     return speed_m_s * (duration_s + 2.0 / rate_hz)
+
+
+def channel_values(readings, i: int = 0) -> dict[str, float]:
+    """Field ``i`` of the twin's ``readings`` as the sensor channels of a sensors preset (channel -> value
+    in its unit): what a sensor module wired to the twin's sensors sends (the rig's devices and the sim's
+    CAN link). The frame pitch is the twin's own, without a frame IMU's errors; the twin has no channel
+    for the others (a module sends them as not available)."""
+    r = readings
+    return {"lvdt": float(r.lvdt_v[i]), "hitch_position": float(r.hitch_position_v[i]),
+            "ultrasonic": float(r.ultrasonic_m[i]), "draught": float(r.draught_n[i]),
+            "moisture": float(r.moisture_pct[i]), "frame_pitch": float(r.frame_pitch_rad[i])}
 
 
 class SimGnss:
@@ -102,12 +121,15 @@ class SimBackend:
         Control period (s); a whole number of the twin's plant steps.
     command_link : HeldCommand, optional
         What the hitch holds of each command (module docstring); None: the command itself.
+    sensor_link : HeldReadings, optional
+        The sensor module's frames of the channels it carries (module docstring), made with the twin's
+        plant step; None: every reading straight from the twin.
     """
 
     name = "sim"
 
     def __init__(self, twin, period_s: float, *, gnss: SimGnss | None = None, imu=None,
-                 imu_rng: np.random.Generator | None = None, command_link=None) -> None:
+                 imu_rng: np.random.Generator | None = None, command_link=None, sensor_link=None) -> None:
         if twin.batch != 1:
             raise ValueError("the sim backend drives one field (batch=1)")
         steps = period_s / twin.dt
@@ -120,6 +142,12 @@ class SimBackend:
         self._readings = twin.readings()
         self._last_v = twin.machine.hitch.v_nominal
         self.command_link = command_link
+        self.sensor_link = sensor_link
+        if sensor_link is not None:
+            if abs(sensor_link.step_s - twin.dt) > 1e-12 * twin.dt:
+                raise ValueError(f"the sensor link counts steps of {sensor_link.step_s:g} s, the twin's are {twin.dt:g} s")
+            sensor_link.send(twin.k, channel_values(self._readings))  # every message's first frame, at the start
+        self._steps = int(round(self.period_s / twin.dt))
         hp = twin.machine.hitch
         self._v_min, self._v_max = hp.v_min, hp.v_max
         self.gnss = gnss
@@ -158,10 +186,16 @@ class SimBackend:
                 raise RuntimeError(f"frame IMU errors drawn for {pitch_err.size} cycles, asked for cycle {k}")
             imu = {"frame_pitch_rad": float(r.frame_pitch_rad[0]) + pitch_err[k],
                    "frame_heave_m": float(r.tine_height_m[0]) - self._y_start + heave_err[k]}
-        return SensorFrame(t_s=float(r.t_s), lvdt_v=float(r.lvdt_v[0]), ultrasonic_m=float(r.ultrasonic_m[0]),
-                           draught_n=float(r.draught_n[0]), moisture_pct=float(r.moisture_pct[0]),
-                           speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]), saturated=at_stop,
-                           hitch_position_v=pos, nmea=nmea, **imu)
+        values = {"lvdt_v": float(r.lvdt_v[0]), "ultrasonic_m": float(r.ultrasonic_m[0]),
+                  "draught_n": float(r.draught_n[0]), "moisture_pct": float(r.moisture_pct[0]),
+                  "hitch_position_v": pos, **imu}
+        link = {}
+        if self.sensor_link is not None:
+            held, faults, age = self.sensor_link.read(self.twin.k)
+            values.update(held)
+            link = {"age_s": age, "channel_faults": tuple(faults)}
+        return SensorFrame(t_s=float(r.t_s), speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]),
+                           saturated=at_stop, nmea=nmea, **values, **link)
 
     def write(self, command_v: float | None) -> None:
         if self.closed:
@@ -175,7 +209,14 @@ class SimBackend:
         else:
             v = self.command_link.hold(float(command_v), float(self._readings.t_s))
         self._last_v = v
-        self._readings = self.twin.advance(np.array([v]), self.period_s)
+        if self.sensor_link is None:
+            self._readings = self.twin.advance(np.array([v]), self.period_s)
+            return
+        k0 = self.twin.k
+        due = self.sensor_link.due(k0, k0 + self._steps)
+        self._readings, samples = self.twin.advance_sampled(np.array([v]), self.period_s, [k - k0 for k in due])
+        for k, sample in zip(due, samples):
+            self.sensor_link.send(k, channel_values(sample))
 
     def close(self) -> None:
         self.closed = True

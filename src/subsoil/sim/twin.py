@@ -398,6 +398,14 @@ class Twin:
         The vertical soil force is held over the call (it moves the tine by about 1.5 um per N, so a
         control period's change does not matter), everything else is updated every plant step.
         """
+        return self.advance_sampled(command_v, duration_s, ())[0]
+
+    def advance_sampled(self, command_v: np.ndarray | float, duration_s: float,
+                        at_steps=()) -> tuple[Readings, list[Readings]]:
+        """:meth:`advance`, and the readings after each of ``at_steps`` (plant steps into the call, 1 to
+        the call's steps, increasing): what a sensor sampled between two commands saw. The pass is the
+        same as without them, number for number (the sensors are stepped in the same order; only their
+        runs are cut at those steps)."""
         steps = int(round(duration_s / self.dt))
         if steps < 1 or abs(steps * self.dt - duration_s) > 1e-9 * max(1.0, duration_s):
             raise ValueError(f"duration {duration_s!r} s is not a whole number of plant steps of {self.dt:g} s")
@@ -431,14 +439,26 @@ class Twin:
                 return tyre[i] + (held + (hitch.drive(absolute, v) - v0)[:, None] * g[i_valve])
 
             self._integrate(states, term, hitch.clip_states)
+        cuts = [int(s) for s in at_steps]
+        if any(not 1 <= s <= steps for s in cuts) or any(b <= a for a, b in zip(cuts, cuts[1:])):
+            raise ValueError(f"sample steps {cuts} must increase within 1..{steps}")
+        samples, done = [], 0
+        for s in cuts:
+            if s > done:
+                self._sense(j0 + 1 + done, states[1 + done:1 + s])
+                done = s
+            ex = self._ex[:, :, j0 + s]
+            depth = ex[_SOIL] - (self._y0 + states[s] @ self._y_row)
+            samples.append(self._readings(ex, depth, self._draught(ex, depth), k=self.k + s, state=states[s]))
+        if done < steps:
+            self._sense(j0 + 1 + done, states[1 + done:])
         self.state = states[steps].copy()
         self.k += steps
-        self._sense(j0 + 1, states[1:])
         ex = self._exogenous(self.k)
         depth = self._depth(ex)
         draught = self._draught(ex, depth)
         self._force = self._force_from(draught)
-        return self._readings(ex, depth, draught)
+        return self._readings(ex, depth, draught), samples
 
     def _integrate(self, states: np.ndarray, term, clip) -> None:
         """``states[i + 1] = clip(states[i] Phi + term(i))`` for the call's steps, in place."""
@@ -455,11 +475,15 @@ class Twin:
         depth = self._depth(ex)
         return self._readings(ex, depth, self._draught(ex, depth))
 
-    def _readings(self, ex: np.ndarray, depth: np.ndarray, draught: np.ndarray) -> Readings:
+    def _readings(self, ex: np.ndarray, depth: np.ndarray, draught: np.ndarray, *, k: int | None = None,
+                  state: np.ndarray | None = None) -> Readings:
+        """The readings now, or at plant step ``k`` with machine ``state`` (the sensors as last stepped)."""
         wp = self.machine.wheel_sensor
+        k = self.k if k is None else k
+        state = self.state if state is None else state
         return Readings(
-            t_s=self.t,
-            x_m=np.full(self.batch, self.x_tine),
+            t_s=k * self.dt,
+            x_m=np.full(self.batch, self.speed * (k * self.dt)),
             depth_true_m=depth,
             lvdt_v=self._lvdt.copy(),
             ultrasonic_m=self._us.copy(),
@@ -468,10 +492,10 @@ class Twin:
             draught_n=draught,
             moisture_pct=ex[_MOIST].copy(),
             bulk_density=ex[_RHO].copy(),
-            hitch_position_v=self.state[:, self.layout.states[_HITCH_X]] + self.machine.hitch.v_nominal,
-            frame_pitch_rad=self.state @ self._pitch_row,
-            tine_height_m=self._y0 + self.state @ self._y_row,
-            body_height_m=self._y0 + self.state @ self._body_row,
+            hitch_position_v=state[:, self.layout.states[_HITCH_X]] + self.machine.hitch.v_nominal,
+            frame_pitch_rad=state @ self._pitch_row,
+            tine_height_m=self._y0 + state @ self._y_row,
+            body_height_m=self._y0 + state @ self._body_row,
         )
 
 

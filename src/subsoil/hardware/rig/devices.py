@@ -30,29 +30,13 @@ import time
 from pathlib import Path
 
 import can
-import numpy as np
 
 from ...errors import ConfigError
+from ..sources.can_module import encode_frame, message_period_s
+from ..sources.settings import raw_of
 from .pty import client_present, discard_input, open_port
 
 __all__ = ["raw_of", "CanSensorModule", "IioTree", "NmeaPort", "format_vtg"]
-
-
-def raw_of(channel, value: float, lo: float = -math.inf, hi: float = math.inf) -> float:
-    """The raw reading that ``channel`` (ChannelSettings) calibrates to ``value``: the inverse of
-    :meth:`ChannelSettings.calibrate`, within ``[lo, hi]`` for a polynomial (its real root there)."""
-    if not math.isfinite(value):
-        return math.nan
-    if not channel.coefficients:
-        return (value - channel.offset) / channel.gain
-    c = np.array(channel.coefficients, float)
-    c[-1] -= value
-    roots = np.roots(c)
-    real = roots[np.abs(roots.imag) < 1e-9].real
-    inside = real[(real >= lo) & (real <= hi)]
-    if inside.size == 0:
-        return math.nan
-    return float(inside[np.argmin(np.abs(inside))])
 
 
 # --- CAN sensor module ----------------------------------------------------------------------------
@@ -82,10 +66,7 @@ class CanSensorModule:
         self.messages: dict[str, list] = {}
         for c in self.channels:
             self.messages.setdefault(c.can_message, []).append((c.can_signal, c))
-        self._period = {}
-        for name in self.messages:
-            cycle = self.db.get_message_by_name(name).cycle_time
-            self._period[name] = cycle / 1000.0 if cycle else period_s
+        self._period = {name: message_period_s(self.db.get_message_by_name(name), period_s) for name in self.messages}
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._send_loop, name="rig-sensor-module", daemon=True)
@@ -120,24 +101,9 @@ class CanSensorModule:
 
     def frame(self, message_name: str) -> can.Message:
         """The frame of ``message_name`` with the current values (not-available where there is none)."""
-        msg = self.db.get_message_by_name(message_name)
         with self._lock:
-            values, nan = dict(self._values), set(self._nan)
-        data = {}
-        for sig in msg.signals:
-            hi = sig.maximum if sig.maximum is not None else math.inf
-            lo = sig.minimum if sig.minimum is not None else -math.inf
-            not_available = ((1 << sig.length) - 1) * sig.scale + sig.offset
-            data[sig.name] = not_available
-            for s_name, ch in self.messages.get(message_name, ()):
-                if s_name != sig.name or ch.name in nan or ch.name not in values:
-                    continue
-                raw = raw_of(ch, values[ch.name], lo, hi)
-                if math.isfinite(raw):
-                    # the module's converter clips at its range, one count inside the J1939 error codes
-                    data[sig.name] = min(max(raw, lo), hi)
-        payload = msg.encode(data, scaling=True, strict=False)
-        return can.Message(arbitration_id=msg.frame_id, is_extended_id=msg.is_extended_frame, data=payload)
+            values = {c: (math.nan if c in self._nan else v) for c, v in self._values.items()}
+        return encode_frame(self.db.get_message_by_name(message_name), self.messages.get(message_name, ()), values)
 
     def _send_loop(self) -> None:
         start = time.monotonic()

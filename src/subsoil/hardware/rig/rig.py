@@ -303,14 +303,10 @@ class Rig:
         self._inject(now)
         self._publish(now - self._t0)
 
-    def _values(self) -> dict[str, float]:
-        r = self.readings
-        return {"lvdt": float(r.lvdt_v[0]), "hitch_position": float(r.hitch_position_v[0]),
-                "ultrasonic": float(r.ultrasonic_m[0]), "draught": float(r.draught_n[0]),
-                "moisture": float(r.moisture_pct[0]), "frame_pitch": float(r.frame_pitch_rad[0])}
-
     def _publish(self, t_rig: float) -> None:
-        values = self._values()
+        from ..sim import channel_values  # noqa: PLC0415
+
+        values = channel_values(self.readings)
         self.module.update(values)
         self.iio.update(values)
         twin, speed = self.twin, self.settings.twin.speed

@@ -10,6 +10,11 @@ A test or a rig may call :meth:`~CanSensorModule.on_message` directly instead.
 A decoded value outside the signal's DBC range is a reading with an error: J1939 modules send all
 ones for "not available" and the range just below for "error", both above the signal's maximum. A
 frame that does not decode (wrong length) is counted in ``malformed`` and otherwise ignored.
+
+The sending side is here too, so a module and its reader share one codec: :func:`encode_frame` is the
+frame a module sends of its channels' values (the rig's emulated module sends it), and
+:class:`HeldReadings` the module's frames as a run reads them, without a bus or a clock (the sim
+backend's ``--sensor-link can``).
 """
 
 from __future__ import annotations
@@ -18,13 +23,45 @@ import math
 import threading
 import time
 from collections.abc import Callable
+from fractions import Fraction
 
 import can
 
 from ..isobus import NOTIFIER_POLL_S, received_at
 from .reading import Reading
+from .settings import raw_of
 
-__all__ = ["CanSensorModule"]
+__all__ = ["CanSensorModule", "HeldReadings", "encode_frame", "message_period_s"]
+
+
+def message_period_s(message, fallback_s: float) -> float:
+    """How often a module sends ``message`` (cantools Message): its DBC cycle time
+    (``GenMsgCycleTime``), else ``fallback_s`` (s)."""
+    return message.cycle_time / 1000.0 if message.cycle_time else float(fallback_s)
+
+
+def encode_frame(message, carried, values: dict[str, float]) -> can.Message:
+    """The frame a sensor module sends of ``message`` (cantools Message), encoded with cantools.
+
+    ``carried`` pairs each signal with the channel (ChannelSettings) it carries, ``values`` holds the
+    channels' values in their units. A value is turned into the signal's raw unit by inverting the
+    channel's calibration and clipped to the signal's DBC range (the module's converter saturates one
+    count inside the J1939 error codes); a signal without a value (none given, NaN, no root of the
+    calibration in range) is sent as not available, all ones (SAE J1939-71).
+    """
+    data = {}
+    for sig in message.signals:
+        hi = sig.maximum if sig.maximum is not None else math.inf
+        lo = sig.minimum if sig.minimum is not None else -math.inf
+        data[sig.name] = ((1 << sig.length) - 1) * sig.scale + sig.offset  # not available
+        for s_name, ch in carried:
+            if s_name != sig.name or ch.name not in values:
+                continue
+            raw = raw_of(ch, values[ch.name], lo, hi)
+            if math.isfinite(raw):
+                data[sig.name] = min(max(raw, lo), hi)
+    payload = message.encode(data, scaling=True, strict=False)
+    return can.Message(arbitration_id=message.frame_id, is_extended_id=message.is_extended_frame, data=payload)
 
 
 class CanSensorModule:
@@ -96,3 +133,84 @@ class CanSensorModule:
         if self._notifier is not None:
             self._notifier.stop()
             self._notifier = None
+
+
+class HeldReadings:
+    """The ``can`` channels of a sensors preset as its sensor module delivers them, modelled without a bus.
+
+    The sim backend as the machine the rig emulates (:class:`~subsoil.hardware.rig.devices.CanSensorModule`):
+    each message the preset uses goes out every DBC cycle time from the run's start (:func:`message_period_s`;
+    frame ``j`` at ``j`` periods, sampled at the last plant step at or before that time), carrying its
+    channels' values encoded with cantools as the rig's module encodes them (:func:`encode_frame`), and
+    is decoded as a run reads it (:class:`CanSensorModule`). A read at a time takes each message's newest
+    frame at or before it, held until the next, and judges the channels as a tractor's sensor source
+    does (:func:`~subsoil.hardware.sources.composite.judge_channels`: calibration, not available,
+    staleness, plausible range). Left out, as small against a 20 ms frame: the frame's time on the bus
+    (about 0.5 ms at 250 kbit/s) and the adapter's latency.
+
+    Parameters
+    ----------
+    settings : SensorsSettings
+        The preset whose ``can`` channels are carried (at least one).
+    step_s : float
+        The plant step (s): frames are sampled on its grid, and times are counted in steps.
+    fallback_period_s : float
+        Sending period of a message whose DBC gives no cycle time (s).
+    """
+
+    def __init__(self, settings, *, step_s: float, fallback_period_s: float) -> None:
+        from ...errors import ConfigError  # noqa: PLC0415
+
+        self.channels = settings.sourced("can")
+        if not self.channels:
+            raise ConfigError(f"{settings.where}: no channel comes from 'can', so a CAN sensor link carries nothing")
+        db = settings.load_dbc()
+        self.step_s = float(step_s)
+        self._now_s = 0.0
+        self.decoder = CanSensorModule(db, self.channels, clock=lambda: self._now_s)
+        self.carried: dict[str, list] = {}  # message name -> [(signal, channel)]
+        for c in self.channels:
+            self.carried.setdefault(c.can_message, []).append((c.can_signal, c))
+        self.messages = {name: db.get_message_by_name(name) for name in self.carried}
+        self.period_s = {name: message_period_s(m, fallback_period_s) for name, m in self.messages.items()}
+        # each period in plant steps as an exact fraction: frame j's step is floor(j * ratio), no rounding drift
+        step = Fraction(self.step_s).limit_denominator(10**6)
+        self._ratio = {name: Fraction(p).limit_denominator(10**6) / step for name, p in self.period_s.items()}
+        self._next = dict.fromkeys(self.messages, 0)  # index of each message's next frame
+        self.sent = 0
+
+    def frame_step(self, message: str, j: int) -> int:
+        """The plant step frame ``j`` of ``message`` is sampled at."""
+        r = self._ratio[message]
+        return (j * r.numerator) // r.denominator
+
+    def due(self, after_step: int, until_step: int) -> tuple[int, ...]:
+        """The plant steps in ``(after_step, until_step]`` at which a frame not yet sent goes out."""
+        out = set()
+        for name, j in self._next.items():
+            while (k := self.frame_step(name, j)) <= until_step:
+                if k > after_step:
+                    out.add(k)
+                j += 1
+        return tuple(sorted(out))
+
+    def send(self, step: int, values: dict[str, float]) -> None:
+        """Send the frames due at plant ``step`` with ``values`` (channel -> value in its unit, then)."""
+        self._now_s = step * self.step_s
+        for name, message in self.messages.items():
+            k = self.frame_step(name, self._next[name])
+            if k < step:
+                raise RuntimeError(f"{name}: frame of step {k} skipped (sending step {step})")  # a caller's bug
+            if k == step:
+                self.decoder.on_message(encode_frame(message, self.carried[name], values))
+                self._next[name] += 1
+                self.sent += 1
+
+    def read(self, step: int) -> tuple[dict, list, float]:
+        """At plant ``step``: ``({SensorFrame field: value}, [(channel, why faulty)], age of the newest
+        good LVDT reading in s)`` from the newest frames sent."""
+        from .composite import judge_channels  # noqa: PLC0415
+
+        now = step * self.step_s
+        values, faults, lvdt_t = judge_channels(self.channels, self.decoder.latest(), now)
+        return values, faults, now - lvdt_t

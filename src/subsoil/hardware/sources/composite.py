@@ -33,7 +33,7 @@ from ...runlog.gnss import FIX_QUALITY
 from ..backend import SensorFrame
 from .reading import Reading
 
-__all__ = ["ChannelSensors", "open_sensor_source", "judge"]
+__all__ = ["ChannelSensors", "open_sensor_source", "judge", "judge_channels"]
 
 
 def judge(channel, reading: Reading | None, now: float) -> tuple[float, str | None]:
@@ -53,6 +53,25 @@ def judge(channel, reading: Reading | None, now: float) -> tuple[float, str | No
     if not channel.min <= value <= channel.max:
         return value, f"{value:.4g} {u} outside [{channel.min:g}, {channel.max:g}] {u}"
     return value, None
+
+
+def judge_channels(channels, latest: dict[str, Reading], now: float) -> tuple[dict, list, float]:
+    """The frame's values of ``channels`` (ChannelSettings) from their newest ``latest`` readings at
+    ``now``: ``({SensorFrame field: value}, [(channel, why faulty)], when the newest good LVDT reading
+    arrived)`` (-inf when none). A faulty channel's value is NaN, except the LVDT's (module docstring)."""
+    values, faults, lvdt_t = {}, [], -math.inf
+    for ch in channels:
+        reading = latest.get(ch.name)
+        value, problem = judge(ch, reading, now)
+        if ch.name == "lvdt":
+            if reading is not None and not reading.error and math.isfinite(value):
+                lvdt_t = reading.t
+            values[ch.frame_field] = value
+        else:
+            values[ch.frame_field] = value if problem is None else math.nan
+        if problem is not None:
+            faults.append((ch.name, problem))
+    return values, faults, lvdt_t
 
 
 class ChannelSensors:
@@ -114,18 +133,9 @@ class ChannelSensors:
         for src in self.sources:
             latest.update(src.latest())
         now = self.clock()  # after the reads: the frame's time is when its readings were in
-        values, faults = {"lvdt_v": math.nan}, []
-        for ch in self.settings.channels:
-            reading = latest.get(ch.name)
-            value, problem = judge(ch, reading, now)
-            if ch.name == "lvdt":
-                if reading is not None and not reading.error and math.isfinite(value):
-                    self._lvdt_t = max(self._lvdt_t, reading.t)
-                values[ch.frame_field] = value
-            else:
-                values[ch.frame_field] = value if problem is None else math.nan
-            if problem is not None:
-                faults.append((ch.name, problem))
+        values, faults, lvdt_t = judge_channels(self.settings.channels, latest, now)
+        values.setdefault("lvdt_v", math.nan)
+        self._lvdt_t = max(self._lvdt_t, lvdt_t)
         if self.gnss is not None:
             extra, fault = self._gnss_part(now)
             values.update(extra)

@@ -46,7 +46,7 @@ from ...errors import ConfigError
 
 __all__ = ["ChannelKind", "CHANNELS", "ChannelSettings", "CanSettings", "IioSettings", "GnssSettings",
            "LvdtCalibrationSettings", "SinkageSettings", "SensorsSettings", "load_sensors", "example_dbc_path",
-           "replace_section", "preset_entry", "section_lines", "DEFAULT_SENSORS"]
+           "replace_section", "preset_entry", "section_lines", "DEFAULT_SENSORS", "raw_of"]
 
 DEFAULT_SENSORS = default_preset("sensors")
 _SOURCES = ("can", "iio")
@@ -143,6 +143,23 @@ class ChannelSettings:
                 value = value * raw + c
             return float(value)
         return float(self.gain * raw + self.offset)
+
+
+def raw_of(channel, value: float, lo: float = -math.inf, hi: float = math.inf) -> float:
+    """The raw reading that ``channel`` (ChannelSettings) calibrates to ``value``: the inverse of
+    :meth:`ChannelSettings.calibrate`, within ``[lo, hi]`` for a polynomial (its real root there)."""
+    if not math.isfinite(value):
+        return math.nan
+    if not channel.coefficients:
+        return (value - channel.offset) / channel.gain
+    c = np.array(channel.coefficients, float)
+    c[-1] -= value
+    roots = np.roots(c)
+    real = roots[np.abs(roots.imag) < 1e-9].real
+    inside = real[(real >= lo) & (real <= hi)]
+    if inside.size == 0:
+        return math.nan
+    return float(inside[np.argmin(np.abs(inside))])
 
 
 # --- hardware sections ----------------------------------------------------------------------------

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..errors import DataError
 
-__all__ = ["DESIGN_TYPES", "add_controller", "add_plant", "controller_from_arg"]  # and design_for_machine, lazily
+__all__ = ["DESIGN_TYPES", "add_controller", "add_plant", "controller_from_arg", "design_lqg_for"]  # and design_for_machine, lazily
 
 from ..controllers.types import DESIGN_TYPES  # noqa: E402 (the one list of type names)
 
@@ -34,6 +34,24 @@ def add_plant(parser) -> None:
                              "(default: the machine preset's reduced model)")
 
 
+def design_lqg_for(machine, field_name: str, speed_m_s: float, *, setpoint_m: float, fs: float | None = None,
+                   field=None, **options) -> dict:
+    """The controller JSON of the LQG with preview for a pass of ``machine`` on the field preset
+    ``field_name`` (or its loaded ``field``) at ``speed_m_s``: at ``fs`` (default the simulation preset's
+    control rate) with its computation delay, on the estimation preset's inputs and the wheel's error
+    identified on that field; ``options`` (sensors, weights, a target activity) go to ``design_lqg``."""
+    from ..design.lqg import design_lqg  # noqa: PLC0415
+    from ..estimation.settings import load_estimation  # noqa: PLC0415
+    from ..plant.field import load_field  # noqa: PLC0415
+    from ..sim.settings import load_sim_settings  # noqa: PLC0415
+
+    settings = load_sim_settings()
+    return design_lqg(machine, load_field(field_name) if field is None else field, speed_m_s=speed_m_s,
+                      fs=settings.control_rate if fs is None else fs, setpoint_m=setpoint_m,
+                      computation_delay=settings.computation_delay, estimation=load_estimation(field=field_name),
+                      **options)
+
+
 def controller_from_arg(value: str, machine, settings, plant_path: str | None = None, *, field=None,
                         speed_m_s: float | None = None, sensor: str = "wheel", force: bool = False,
                         field_name: str | None = None):
@@ -55,12 +73,8 @@ def controller_from_arg(value: str, machine, settings, plant_path: str | None = 
     if value == "lqg":
         if field is None or speed_m_s is None:
             raise DataError("--controller lqg is designed for a pass's field and speed; this command has neither")
-        from ..design.lqg import design_lqg  # noqa: PLC0415
-        from ..estimation.settings import load_estimation  # noqa: PLC0415
-
-        obj = design_lqg(machine, field, speed_m_s=speed_m_s, fs=settings.control_rate,
-                         setpoint_m=settings.setpoint_depth, computation_delay=settings.computation_delay,
-                         estimation=load_estimation(field=field_name))
+        obj = design_lqg_for(machine, field_name, speed_m_s, setpoint_m=settings.setpoint_depth,
+                             fs=settings.control_rate, field=field)
         return from_json(obj), "lqg"
     if value in DESIGN_TYPES:
         plant = load_model(plant_path)[0] if plant_path else None

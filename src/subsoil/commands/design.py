@@ -93,10 +93,9 @@ def _text(obj: dict) -> str:
 def _run_lqg(args) -> int:
     from .. import lti  # noqa: PLC0415
     from ..machine import load_machine  # noqa: PLC0415
-    from ..design.lqg import design_lqg  # noqa: PLC0415
     from ..estimation.settings import load_estimation  # noqa: PLC0415
-    from ..plant.field import load_field  # noqa: PLC0415
     from ..sim.settings import load_sim_settings  # noqa: PLC0415
+    from ._controllers import design_lqg_for  # noqa: PLC0415
 
     if args.plot:
         raise SpecError("--plot draws a root locus; an lqg design has none")
@@ -108,11 +107,8 @@ def _run_lqg(args) -> int:
     # the wheel's error as identified on this field (the preset's [wheel_error.<field>]), as the trial's LQG
     estimation = load_estimation(field=args.field)
     sensors = None if args.sensors is None else tuple(s.strip() for s in args.sensors.split(","))
-    obj = design_lqg(machine, load_field(args.field), speed_m_s=args.speed,
-                     fs=args.fs if args.fs is not None else settings.control_rate,
-                     setpoint_m=settings.setpoint_depth, sensors=sensors,
-                     computation_delay=settings.computation_delay, speed_weight=args.speed_weight,
-                     target_activity=args.target_activity, estimation=estimation)
+    obj = design_lqg_for(machine, args.field, args.speed, setpoint_m=settings.setpoint_depth, fs=args.fs,
+                         sensors=sensors, speed_weight=args.speed_weight, target_activity=args.target_activity)
     if args.out:
         lti.save_model(args.out, obj)
         progress(args, f"wrote {args.out}")

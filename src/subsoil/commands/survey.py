@@ -67,15 +67,10 @@ def lqg_for_survey(s, machine) -> tuple:
     survey's machine and field at its speed and set depth, on the estimation preset's inputs and the
     wheel's error identified on that field."""
     from ..controllers.factory import from_json  # noqa: PLC0415
-    from ..design.lqg import design_lqg  # noqa: PLC0415
-    from ..estimation.settings import load_estimation  # noqa: PLC0415
-    from ..plant.field import load_field  # noqa: PLC0415
-    from ..sim.settings import load_sim_settings  # noqa: PLC0415
+    from ._controllers import design_lqg_for  # noqa: PLC0415
 
-    sv, settings = s.survey, load_sim_settings()
-    obj = design_lqg(machine, load_field(sv.field_preset), speed_m_s=sv.speed, fs=settings.control_rate,
-                     setpoint_m=sv.setpoint_depth, computation_delay=settings.computation_delay,
-                     estimation=load_estimation(field=sv.field_preset))
+    sv = s.survey
+    obj = design_lqg_for(machine, sv.field_preset, sv.speed, setpoint_m=sv.setpoint_depth)
     return from_json(obj), obj
 
 

@@ -34,7 +34,6 @@ reassociation (``tests/sim/test_hot_path.py``).
 from __future__ import annotations
 
 import functools
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -49,6 +48,7 @@ from ..plant.terrain import FieldSurface, realise_fields
 from ..plant.tractor import COMBINED_INPUTS, combined_state_space
 from ..sensors.ultrasonic import UltrasonicSensor
 from ..sensors.wheel import WheelSensor, depth_from_frame_height
+from ..threads import cpus, run_tasks
 from .rng import BatchRNG, field_generators, generator
 from .settings import SimSettings, load_sim_settings
 
@@ -67,7 +67,7 @@ _EX_TYRES = [FIELD_ROWS.index(n) for n in _TYRE_INPUTS]
 #: The combined model's states the twin reads by name (python-control's labels: subsystem_state).
 _HITCH_X, _HITCH_XDOT, _BODY_Z, _BODY_PITCH = "hitch_x", "hitch_xdot", "tractor_z", "tractor_theta"
 _CHUNK = 256                            # plant steps sampled from the field at once
-_PREPARE_ON_THREADS = 128               # fields from which the twin's preparations run on two threads
+_PREPARE_ON_THREADS = 128               # fields from which the twin's preparations run on threads
 
 
 @dataclass(frozen=True)
@@ -200,11 +200,7 @@ class Twin:
         if field.soil is not None:
             tasks["rho"] = lambda: _interp_rows(self.surface.x, coarse, lines[0])
             tasks["moisture"] = lambda: _interp_rows(self.surface.x, coarse, lines[1])
-        if self.batch >= _PREPARE_ON_THREADS:
-            with ThreadPoolExecutor(2) as pool:
-                done = dict(zip(tasks, pool.map(lambda task: task(), tasks.values())))
-        else:
-            done = {name: task() for name, task in tasks.items()}
+        done = run_tasks(tasks, cpus() if self.batch >= _PREPARE_ON_THREADS else 1)
         self._wheel_ground, self._us_ground = done["wheel"], done["beam"]
         self._tyres = {name: done[name] for name in ("front", "rear")}
         if field.soil is None:

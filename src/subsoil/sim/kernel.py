@@ -311,7 +311,7 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
     n_rec = (n + decim - 1) // decim
     rec = np.empty((len(CHANNELS), batch, n_rec))
     t_rec, x_rec = np.empty(n_rec), np.empty(n_rec)
-    scratch = np.zeros((batch, 7))
+    last_step = np.zeros((batch, 2))  # each PID field's last error and whether that step faulted
     period = 1.0 / upar.update_rate
     dtp = float(twin.dt)
     k = 0
@@ -319,7 +319,7 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
     # one chunk's draws must fit a block of the noise streams when the noise is on
     draws_per_step = int(wpar.lvdt_noise > 0) + int(upar.noise > 0)
     # what a stretch changes, to run it again from its start (below)
-    mutable = (state, force, wheel, lvdt, scratch, ring, us_held, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias,
+    mutable = (state, force, wheel, lvdt, last_step, ring, us_held, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias,
                last_cmd, fault, pending)
     indices = twin.layout.kernel_indices()
     rows = (_row(lower), _row(upper), float(hp.v_nominal), float(hp.v_min), float(hp.v_max), float(hp.dead_band),
@@ -352,7 +352,7 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
                 set_threads(batch)
                 k_after, slot_after, used = kernel(
                     kc, kc1, n, spc, decim, k, state, twin._phi_t, twin._gam_t, *indices, *rows, *layers, *grid,
-                    *soil_par, wheel, wp, lvdt_coef, cal_coef, lvdt, scratch, ring, slot, us_held, usp, flags,
+                    *soil_par, wheel, wp, lvdt_coef, cal_coef, lvdt, last_step, ring, slot, us_held, usp, flags,
                     noise, draw0, sensor == "wheel",
                     kp.kind, kp.index, kp.hold_v, kp.pid, pid_i, pid_d, pid_xp, kp.sos, kp.n_sections, kp.tf_delay,
                     kp.tf, tf_st, tf_line, tf_bias, last_cmd, fault, float(setpoint), pending, float(dtc),
@@ -368,15 +368,15 @@ def run_compiled(twin, kp: KernelPlan, *, n: int, spc: int, decim: int, dtc: flo
             raise RuntimeError(f"kernel drew {used} normals per field, expected {count}")
         clock = clock_after
         kc = kc1
-    _write_back(kp, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias, last_cmd, fault, scratch)
+    _write_back(kp, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias, last_cmd, fault, last_step)
     out = {name: rec[i] for i, name in enumerate(CHANNELS)}
     out["t_s"], out["x_m"] = t_rec, x_rec
     return out
 
 
-def _write_back(kp: KernelPlan, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias, last_cmd, fault, scratch) -> None:
-    """Leave each controller in the state its own ``step`` calls would have left it in (``scratch``
-    columns 5 and 6: each field's last error and whether that step faulted)."""
+def _write_back(kp: KernelPlan, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias, last_cmd, fault, last_step) -> None:
+    """Leave each controller in the state its own ``step`` calls would have left it in (``last_step``:
+    each field's last error and whether that step faulted)."""
     for c, s in kp.owners:
         shape = (s.stop - s.start,)
         c._shape = shape
@@ -386,7 +386,7 @@ def _write_back(kp: KernelPlan, pid_i, pid_d, pid_xp, tf_st, tf_line, tf_bias, l
             c.integrator, c._d, c._x_prev = pid_i[s].copy(), pid_d[s].copy(), pid_xp[s].copy()
             if hasattr(c, "_terms"):  # the last command's p, i, d terms (PID.components)
                 with np.errstate(all="ignore"):
-                    p_term = np.where(scratch[s, 6] != 0, np.nan, kp.pid[kp.index[s.start], 0] * scratch[s, 5])
+                    p_term = np.where(last_step[s, 1] != 0, np.nan, kp.pid[kp.index[s.start], 0] * last_step[s, 0])
                 c._terms = {"p": p_term, "i": c.integrator.copy(), "d": c._d.copy()}
         else:
             nsec = len(c.sos)

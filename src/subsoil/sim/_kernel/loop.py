@@ -78,7 +78,7 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                  x0, dx, inv_dx, last, x_hold, speed, dtp, ahead,
                  has_soil, dm_c, dm_w, dm_d, dm_r, depth_gradient, reference_depth, vff,
                  # wheel
-                 wheel, wp, lvdt_coef, cal_coef, lvdt, scratch,
+                 wheel, wp, lvdt_coef, cal_coef, lvdt, last_step,
                  # ultrasonic
                  ring, slot0, us_held, usp, refresh,
                  # noise (per field, the stretch's draws in order from column draw0) and the sensor fed back
@@ -250,8 +250,8 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
                     cmd = last_cmd[b]
                     fault[b] = 1
                 last_cmd[b] = cmd
-                scratch[b, 5] = e  # the last step's error and fault, for the controller's components
-                scratch[b, 6] = 0.0 if ok else 1.0
+                last_step[b, 0] = e  # the last step's error and fault, for the controller's components
+                last_step[b, 1] = 0.0 if ok else 1.0
             else:
                 fade, v_min, v_max, v_nom = tf[ci, 0], tf[ci, 1], tf[ci, 2], tf[ci, 3]
                 x_in = measured - setpoint
@@ -288,7 +288,6 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
             # computation delay: the command of sample kc acts from sample kc + n_pend - 1
             pending[pslot, b] = cmd
             applied = pending[(kc + 1) % n_pend, b] if n_pend > 1 else cmd
-            scratch[b, 4] = applied
             if record:
                 rec[0, b, j] = depth
                 rec[1, b, j] = measured
@@ -315,7 +314,6 @@ def steps_kernel(kc0, kc1, n_ctrl, spc, decim, k_start,
             if not np.isfinite(vs):
                 vs = v0
             vs = clip(vs, hv_min, hv_max)  # the set point the valve drives towards
-            scratch[b, 4] = vs
             for step in range(spc):
                 si = c * spc + step
                 i1, i2, iw, iu = cell[si, 0], cell[si, 1], cell[si, 2], cell[si, 3]

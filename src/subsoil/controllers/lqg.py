@@ -159,20 +159,27 @@ class LQGController(EstimatorLoop):
             self._resume = self._manual
         super().set_auto()
 
-    def law(self, est, setpoint, dt):
+    def _free(self, est, setpoint) -> np.ndarray:
+        """The law's command without its integral term: state feedback and the set point's shift of
+        every ground cell."""
         shift = self.model.setpoint - np.asarray(setpoint, float)
-        if self._resume is not None and self.integral_gain != 0.0:
-            free = self.v_nominal - est.x @ self.gain - self._ground_gain * shift
-            self._q = (free - np.broadcast_to(self._resume, free.shape)) / self.integral_gain
+        return self.v_nominal - est.x @ self.gain - self._ground_gain * shift
+
+    def _hold_integral(self, est, setpoint, command) -> None:
+        """Bumpless: the integral with which the law gives ``command`` now (as a PID's integrator tracks
+        the command going out)."""
+        if self.integral_gain != 0.0:
+            free = self._free(est, setpoint)
+            self._q = (free - np.broadcast_to(command, free.shape)) / self.integral_gain
+
+    def law(self, est, setpoint, dt):
+        if self._resume is not None:
+            self._hold_integral(est, setpoint, self._resume)
         self._resume = None
-        v = self.v_nominal - est.x @ self.gain - self._ground_gain * shift - self.integral_gain * self._q
+        v = self._free(est, setpoint) - self.integral_gain * self._q
         inside = (v > self.v_min) & (v < self.v_max)
         self._q = self._q + np.where(inside, (est.depth() - setpoint) * self.model.dt, 0.0)
         return v
 
     def track(self, est, setpoint, dt) -> None:
-        # bumpless: the integral that makes the law give the command going out, as a PID's tracks it
-        if self.integral_gain != 0.0:
-            shift = self.model.setpoint - np.asarray(setpoint, float)
-            free = self.v_nominal - est.x @ self.gain - self._ground_gain * shift
-            self._q = (free - np.broadcast_to(self._manual, free.shape)) / self.integral_gain
+        self._hold_integral(est, setpoint, self._manual)

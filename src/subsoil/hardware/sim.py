@@ -23,8 +23,9 @@ The sensors are read from the twin at each cycle, as wired to the computer. With
 CAN come instead as that preset's sensor module sends them: sampled from the twin every DBC cycle time
 (20 ms) from the start, in the DBC's steps, and held until the next frame, so a cycle reads values up to
 a frame old; the twin's pass is the same number for number (it is only sampled between the cycles).
-The values a module's channels take are the twin's (:func:`channel_values`), as the rig sends them; the
-other readings (GNSS, a frame IMU's heave, the hitch's end-stop report) stay direct.
+The values a module's channels take are the twin's (:func:`channel_values`), as the rig sends them (so a
+frame pitch on CAN is the twin's, without the frame IMU's errors); the other readings (GNSS, a frame
+IMU's heave, the hitch's end-stop report) stay direct.
 """
 
 from __future__ import annotations

@@ -16,9 +16,10 @@ full-information preview limit. Both are on the estimator's model of the field (
 field's spectrum); a point more active than the curve's most active end is set against that end. For every estimator:
 how many of its 95 % intervals hold the true depth, its error's sd against the sd it reports, and the
 share of fields whose wheel innovations pass a Ljung-Box test at 1 % (20 lags), with their standard
-deviation (1 if the filter's variance is right) and lag-1 autocorrelation (0 if white).
+deviation (1 if the filter's variance is right), lag-1 autocorrelation (0 if white) and median Q
+(the 1 % critical value is 37.6), and the same share for the frame IMU's pitch and heave rows.
 
-    .venv/bin/python analysis/true_depth.py [--runs 20] [--seed S] [--white-wheel] [--ground random_walk]
+    .venv/bin/python analysis/true_depth.py [--runs 20] [--seed S] [--estimation earlier] [--white-wheel] [--ground random_walk]
     .venv/bin/python analysis/true_depth.py --identify --runs 20 --seed 101   # the [wheel_error] tables
 """
 
@@ -35,7 +36,7 @@ from subsoil.design.bound_curve import bound_curve
 from subsoil.design.for_machine import design_for_machine
 from subsoil.design.lqg import design_lqg
 from subsoil.estimation.model import tine_model
-from subsoil.estimation.noise_id import fit_wheel_error, wheel_error
+from subsoil.estimation.noise_id import fit_wheel_autocovariance, fit_wheel_error, ground_weights, wheel_error
 from subsoil.estimation.settings import GROUND_MODELS, load_estimation
 from subsoil.estimation.whiteness import ljung_box
 from subsoil.machine import load_machine
@@ -45,6 +46,9 @@ from subsoil.sim.paper import load_paper_trials
 from subsoil.sim.trials import fresh_seed, run_trial
 
 ALL = ("wheel", "ultrasonic", "hitch", "imu")
+#: the moving-average identification: ground weights one cell either side of the wheel's point, the
+#: error's autocovariance out to 1 m (past the sinkage's 0.5 m correlation length on both fields)
+MA_REACH, MA_LAGS_M = 1, 1.0
 #: label, kind, the estimator's inputs (None: the wheel's reading alone, no estimator; "inputs": the
 #: estimation preset's, as `subsoil trial --controller lqg` reads them)
 CONFIGS = [
@@ -95,10 +99,18 @@ def honesty(res, loop, k0: int, k1: int) -> dict:
     sd = res.estimate_sd_m[k0:k1]
     nu = loop.estimator.normalised_innovations("wheel")[k0:k1]
     nu0 = nu - np.nanmean(nu, axis=0)
-    return {"coverage": float(np.mean(np.abs(err) <= 1.96 * sd[None, :])),
-            "error_sd": float(np.std(err)), "reported_sd": float(np.sqrt(np.mean(sd**2))),
-            "white": float(np.mean([ljung_box(nu[:, i], 20)[1] > 0.01 for i in range(nu.shape[1])])),
-            "nu_sd": float(np.nanstd(nu)), "nu_lag1": float(np.nanmean(nu0[1:] * nu0[:-1]) / np.nanmean(nu0**2))}
+    out = {"coverage": float(np.mean(np.abs(err) <= 1.96 * sd[None, :])),
+           "error_sd": float(np.std(err)), "reported_sd": float(np.sqrt(np.mean(sd**2))),
+           "white": white_share(nu), "q": float(np.median([ljung_box(nu[:, i], 20)[0] for i in range(nu.shape[1])])),
+           "nu_sd": float(np.nanstd(nu)), "nu_lag1": float(np.nanmean(nu0[1:] * nu0[:-1]) / np.nanmean(nu0**2))}
+    if "imu" in loop.model.rows:
+        out["imu_white"] = tuple(white_share(loop.estimator.normalised_innovations(r)[k0:k1]) for r in ("pitch", "heave"))
+    return out
+
+
+def white_share(nu) -> float:
+    """Share of the fields (columns) whose innovations pass Ljung-Box at 1 % over 20 lags."""
+    return float(np.mean([ljung_box(nu[:, i], 20)[1] > 0.01 for i in range(nu.shape[1])]))
 
 
 def curve_cell(speeds, variances, r) -> str:
@@ -119,9 +131,16 @@ def identify(machine, settings, trials, runs: int, seed: int) -> None:
         field = load_field(trial.field)
         res = run_trial(machine, field, from_json(design_for_machine("pidf", machine, settings)),
                         speed_m_s=trial.speed_m_s, length_m=trial.length_m, runs=runs, seed=seed, settings=settings)
-        e = wheel_error(res.passes, machine.sensor_ahead_of_tine("wheel"), settings.settle_time)
+        ahead, dx = machine.sensor_ahead_of_tine("wheel"), trial.speed_m_s / res.passes.fs
+        e = wheel_error(res.passes, ahead, settings.settle_time)
+        weights, rest = ground_weights(res.passes, ahead, dx, MA_REACH, settings.settle_time)
+        ma = fit_wheel_autocovariance(rest, dx, white_sd=load_estimation(field=trial.field).wheel_error.white_sd, max_lag_m=MA_LAGS_M,
+                                      weights=weights)
+        print(f"{trial.field}: moving average: ground_weights {[round(k, 4) for k in ma.ground_weights]}, "
+              f"lag_spacing {dx:.6g} m, white_sd {ma.white_sd:.6g} m, error sd {1e3 * np.std(rest):.2f} mm, "
+              f"autocovariance (m^2) {[float(f'{c:.4g}') for c in ma.autocovariance]}")
         for order in (1, 2):
-            fit = fit_wheel_error(e, trial.speed_m_s / res.passes.fs, order=order)
+            fit = fit_wheel_error(e, dx, order=order)
             miss = np.sqrt(np.mean((fit.model_m2 - fit.autocovariance_m2) ** 2)) / fit.autocovariance_m2[0]
             q = fit.params
             print(f"{trial.field}: order {order}: sd {1e3 * q.sd:.2f} mm, length {q.length:.3f} m, white "
@@ -135,6 +154,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=None, help="default: fresh, printed")
     ap.add_argument("--fields", default="field-a,field-b", help="paper trials to run (default both)")
     ap.add_argument("--only", default=None, help="configurations to run, by number in CONFIGS (e.g. 0,4)")
+    ap.add_argument("--estimation", default="default",
+                    help="estimation preset (default the shipped one; earlier: the estimator before its "
+                         "innovations were made white, the 'before')")
     ap.add_argument("--white-wheel", action="store_true",
                     help="the estimator without the wheel's identified error (white wheel_noise): the 'before'")
     ap.add_argument("--ground", choices=GROUND_MODELS, default=None,
@@ -157,7 +179,7 @@ def main() -> None:
     for name in args.fields.split(","):
         trial = trials[name]
         field = load_field(trial.field)
-        est = load_estimation(field=trial.field)
+        est = load_estimation(args.estimation, field=trial.field)
         if args.white_wheel:
             est = dataclasses.replace(est, wheel_error=None)
         if args.ground is not None:
@@ -173,7 +195,9 @@ def main() -> None:
             cells = [curve_cell(speeds, variances, r) for speeds, variances in
                      ((curve.lqg_speed_ms, curve.lqg_depth_var), (curve.ceiling_speed_ms, curve.ceiling_depth_var))]
             extra = (f"{100 * r['coverage']:.0f} %, {1e3 * r['error_sd']:.2f} / {1e3 * r['reported_sd']:.2f}, "
-                     f"{100 * r['white']:.0f} % (sd {r['nu_sd']:.2f}, lag 1 {r['nu_lag1']:.2f})"
+                     f"{100 * r['white']:.0f} % (sd {r['nu_sd']:.2f}, lag 1 {r['nu_lag1']:.2f}, median Q {r['q']:.0f})"
+                     + ("" if "imu_white" not in r else
+                        f"; IMU pitch / heave white {100 * r['imu_white'][0]:.0f} / {100 * r['imu_white'][1]:.0f} %")
                      if "coverage" in r else "-")
             print(f"{label} | {1e3 * r['true']:.1f} | {1e3 * r['measured']:.1f} | {1e3 * r['low']:.1f} | "
                   f"{1e3 * np.sqrt(r['speed_ms']):.1f}, {1e3 * np.sqrt(r['var']):.2f} | {cells[0]} | {cells[1]} | "

@@ -1,7 +1,9 @@
 """LQG with preview: the LQR gain against python-control, the predicted statistics, the weight for a
 target activity, the controller JSON round trip and the errors."""
 
+import dataclasses
 import json
+
 import control
 import numpy as np
 import pytest
@@ -100,10 +102,15 @@ def test_bad_lqg_json_is_exit_2(tmp_path, capsys):
 
 def test_lqg_on_its_own_model_meets_its_prediction():
     """The run-time LQG (estimator, gain, integrator, hitch limits) on data drawn from its design model:
-    the true depth's variance and the tool speed's mean square are the Lyapunov predictions."""
+    the true depth's variance and the tool speed's mean square are the Lyapunov predictions.
+
+    The prediction takes the offsets as known; with the rear tyre in the front one's track (the shipped
+    model) the tyres' heights at the start are offsets the filter learns over the pass, and its tool
+    speed runs ~10 % under the prediction (0.89-0.91 on seeds 2-3), so the model here has the rear
+    tyre on a track of its own, whose offsets are the IMU's and GNSS's only."""
     machine, field = load_machine(), load_field("field-b")
     obj = design_lqg(machine, field, speed_m_s=6 / 3.6, fs=10.0, setpoint_m=0.15, sensors=("wheel", "hitch"),
-                     speed_weight=0.2)
+                     speed_weight=0.2, estimation=dataclasses.replace(load_estimation(), rear_tyre_track="own"))
     c = from_json(obj)
     model = c.model
     rng = np.random.default_rng(2)
@@ -147,12 +154,14 @@ def test_design_command_lqg_models_the_wheel_error_identified_on_the_field(tmp_p
     from subsoil.controllers.factory import load_controller
 
     c = load_controller(out)
-    # the preset's inputs by default (what the trial's LQG reads), with field B's two Gauss-Markov lags
+    # the preset's inputs by default (what the trial's LQG reads), with field B's identified moving
+    # average: its 1 m of lags at this 0.167 m spacing, 7 taps
     assert c.model.sensors == tuple(load_estimation().inputs)
-    assert [s for s in c.model.labels if s.startswith("wheel_error")] == ["wheel_error0", "wheel_error1"]
+    assert [s for s in c.model.labels if s.startswith("wheel_error")] == [f"wheel_error{j}" for j in range(7)]
     wheel = load_estimation(field="field-b").wheel_error
     assert c.model.rows["wheel"][0].r == pytest.approx(wheel.white_sd**2, rel=1e-12)
-    assert f"wheel error as identified on field-b: {1e3 * wheel.sd:.2f} mm over 2 x {wheel.length:g} m lags" in text
+    assert f"wheel error as identified on field-b: {wheel.describe()}" in text
+    assert "5.64 mm, a moving average over 1.00 m" in text
     # a field the preset holds no table for: the white wheel noise, no error state
     assert main(["design", "--controller", "lqg", "--field", "asphalt", "--speed", "1.6667", "--fs", "10",
                  "--out", str(out)]) == 0

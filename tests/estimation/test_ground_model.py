@@ -75,10 +75,17 @@ def test_random_walk_is_the_one_stage_model_matched_at_one_frequency():
     stages = ground_shaping(surface, 0.5, 0.05, load_estimation()).poles.size
     assert [s for s in walk.labels if "slope" in s] == []
     assert [s for s in shaped.labels if s.startswith("ground_slope")] == [f"ground_slope{j}" for j in range(stages)]
-    tracks = [track_shaping(surface, c, 0.05, load_estimation()).poles.size
+    # the tracks' own parts: the front's shaped (with the field's ruts), the rear's the same a wheelbase
+    # later, the chain reaching the rear kernel's far end
+    front = track_shaping(surface, machine.tyres.contact_length_front, 0.05, load_estimation(), field.ruts)
+    assert [s for s in shaped.labels if s.startswith("track")] == [f"track1_slope{j}" for j in range(front.poles.size)]
+    chain = round(machine.tractor.wheelbase / 0.05) + round(machine.tyres.contact_length_rear / 0.05)
+    assert [s for s in shaped.labels if s.startswith("rear_track")] == [f"rear_track{i + 1}" for i in range(chain - 1)]
+    own = tine_model(machine, field, params=dataclasses.replace(load_estimation(), rear_tyre_track="own"), **common)
+    tracks = [track_shaping(surface, c, 0.05, load_estimation(), field.ruts).poles.size
               for c in (machine.tyres.contact_length_front, machine.tyres.contact_length_rear)]
-    assert [s for s in shaped.labels if s.startswith("track")] == [f"track{i + 1}_slope{j}" for i in range(2)
-                                                                    for j in range(tracks[i])]
+    assert [s for s in own.labels if s.startswith("track")] == [f"track{i + 1}_slope{j}" for i in range(2)
+                                                                 for j in range(tracks[i])]
     # the line reaches the front tyre's kernel beyond its axle
     reach = tyre_kernel(surface, machine.tyres.contact_length_front, 0.05, load_estimation()).size // 2
     assert shaped.ground.stop - shaped.ground.start == walk.ground.stop - walk.ground.start + reach
@@ -116,8 +123,8 @@ def test_a_band_above_the_sampling_is_one_clear_error():
 
 def test_the_field_spectrum_makes_the_intervals_more_honest_on_the_twin():
     """Field A on the twin, PIDF on the estimate (no Riccati design: the estimator alone sets the
-    intervals), 4 fields of 20 m: the 95 % intervals hold 91 % of the true depths with the field's
-    spectrum, 86 % with the random walk."""
+    intervals), 4 fields of 30 m: the 95 % intervals hold 96 % of the true depths with the field's
+    spectrum, 87 % with the random walk (the rest of the shipped model the same)."""
     from subsoil.controllers.factory import from_json
     from subsoil.controllers.lqg import OnEstimate
     from subsoil.design.for_machine import design_for_machine
@@ -131,7 +138,7 @@ def test_the_field_spectrum_makes_the_intervals_more_honest_on_the_twin():
         model = tine_model(machine, field, speed_m_s=0.5, fs=settings.control_rate, setpoint_m=settings.setpoint_depth,
                            params=est, sensors=est.inputs, computation_delay=settings.computation_delay)
         loop = OnEstimate(from_json(design_for_machine("pidf", machine, settings)), model)
-        res = run_trial(machine, field, loop, speed_m_s=0.5, length_m=20.0, runs=4, seed=31, settings=settings,
+        res = run_trial(machine, field, loop, speed_m_s=0.5, length_m=30.0, runs=4, seed=31, settings=settings,
                         estimation=est)
         k0 = int(settings.settle_time * res.passes.fs)
         err = res.estimate_m[:, k0:] - res.passes.depth_true_m[:, k0:]

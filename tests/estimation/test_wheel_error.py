@@ -15,7 +15,7 @@ from subsoil.errors import ConfigError, DataError
 from subsoil.estimation.kalman import TineEstimator
 from subsoil.estimation.model import TineModel, gauss_markov, tine_model
 from subsoil.estimation.noise_id import fit_wheel_error, wheel_error
-from subsoil.estimation.settings import WheelErrorParams, load_estimation
+from subsoil.estimation.settings import WheelErrorMA, WheelErrorParams, load_estimation
 from subsoil.estimation.whiteness import ljung_box
 from subsoil.machine import load_machine
 from subsoil.plant.field import load_field
@@ -76,11 +76,21 @@ def test_preset_tables_per_field_and_checked_whole(tmp_path):
     assert load_estimation(field="my-field").wheel_error is None  # no table: the white wheel_noise
     assert load_estimation().wheel_error is None
     text = str(resources.files("subsoil") / "presets" / "estimation" / "default.toml")
+    lags_text = str(resources.files("subsoil") / "presets" / "estimation" / "earlier.toml")
     bad = tmp_path / "est.toml"
-    src = open(text).read().replace('order = { value = 2, unit = "1"', 'order = { value = 3, unit = "1"', 1)
+    src = open(lags_text).read().replace('order = { value = 2, unit = "1"', 'order = { value = 3, unit = "1"', 1)
     bad.write_text(src)
     with pytest.raises(ConfigError, match=r"'wheel_error\.field-a\.order': must be <= 2, got 3"):
         load_estimation(bad)
+    # the shipped tables are moving averages, the earlier preset's Gauss-Markov lags
+    assert isinstance(a.wheel_error, WheelErrorMA) and len(a.wheel_error.ground_weights) == 3
+    lags = load_estimation("earlier", field="field-a").wheel_error
+    assert isinstance(lags, WheelErrorParams) and lags.order == 2
+    even = tmp_path / "even.toml"
+    even.write_text(open(text).read().replace("ground_weights = { value = [0.0957, 0.858, 0.0453]",
+                                              "ground_weights = { value = [0.0957, 0.858]", 1))
+    with pytest.raises(ConfigError, match="'ground_weights' needs an odd number"):
+        load_estimation(even)
     none = tmp_path / "none.toml"
     none.write_text(open(text).read().replace('inputs = { value = ["wheel", "hitch", "imu"]',
                                               'inputs = { value = ["hitch", "imu"]'))
@@ -104,7 +114,7 @@ def test_filter_with_the_error_state_is_white_and_honest_on_its_own_model():
     again = TineModel.from_json(model.to_json())
     np.testing.assert_array_equal(again.P0, model.P0)
     rng = np.random.default_rng(12)
-    batch, n = 16, 600  # 16 fields: the errors are correlated over many samples, 8 leave the share loose
+    batch, n = 32, 600  # 32 fields: the errors are correlated over many samples, 16 leave the share loose (0.95-0.97)
     x = rng.multivariate_normal(np.zeros(model.n), model.P0, size=batch)
     chol = np.linalg.cholesky(model.W)
     est = TineEstimator(model, batch)

@@ -114,8 +114,7 @@ def _run_lqg(args) -> int:
         progress(args, f"wrote {args.out}")
     pred = obj["predicted"]
     wheel = estimation.wheel_error if "wheel" in obj["model"]["sensors"] else None
-    noise = ("" if wheel is None else f"wheel error as identified on {estimation.field}: {1e3 * wheel.sd:.2f} mm "
-             f"over {wheel.order} x {wheel.length:g} m lags\n")
+    noise = "" if wheel is None else f"wheel error as identified on {estimation.field}: {wheel.describe()}\n"
     text = (f"controller: lqg  (fs {obj['fs']:g} Hz, {args.field} at {args.speed:g} m/s, sensors "
             f"{', '.join(obj['model']['sensors'])})\n{noise}"
             f"weights: tool speed {obj['weights']['speed_s2']:.4g} s^2, depth integral {obj['weights']['integral_1_s2']:.4g} 1/s^2\n"

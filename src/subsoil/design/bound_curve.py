@@ -15,8 +15,8 @@ Both curves are on the estimator's model (:mod:`subsoil.estimation.model`: with 
 it through the field's tyre coherence, as the twin draws its fields; the wheel's error as identified
 on the field when the settings are loaded for it): a controller's point from the twin sits on the
 model's curve only as far as the model is the twin. Where the twin holds more than the model (the
-pendulum wheel's own dynamics, the rear tyre in the front one's track, the soil force's dependence on
-depth) a point may lie above the curve, or be more active than any LQG on the model.
+pendulum wheel's own dynamics beyond its identified error, the soil force's dependence on depth) a
+point may lie above the curve, or be more active than any LQG on the model.
 """
 
 from __future__ import annotations

@@ -11,7 +11,9 @@ zero there)::
                            relative to the set depth (the tine's depth is G_0 - y_tool), on to the
                            front axle and as far beyond it as its tyre's input reaches
           pending (d)      commands computed but not yet acting (computation delay d samples)
-          slopes           the shaping stages of the ground entering at the front and of d1, d2 (below)
+          rear track       the front track's own part between the axles, d1 on to d2 (rear_tyre_track
+                           "front": the rear tyre runs in the front one's track)
+          slopes           the shaping stages of the ground entering at the front and of d1 (and d2) (below)
           wheel error (m)  the wheel's correlated error, when identified for the field (below)
           sensor offsets   IMU pitch bias, heave offset and its drift rate; GNSS altitude offset ]
 
@@ -48,23 +50,55 @@ zero-phase kernel whose response is the coherent part of the track through the p
 L)`` (:func:`tyre_kernel`; ``c(n)`` the field's tyre coherence, as the twin draws its tracks), plus
 the track's own part ``d_i``, shaped like the ground (:func:`track_shaping`) to the rest of the
 enveloped track's PSD, ``Gd(n) (sinc^2(n L) - K(n)^2)``; the line reaches that far beyond the front
-axle. The front and rear tyres' own parts are independent in the model, where on a field the rear
-tyre runs in the front one's track. With the random walk a tyre reads the cell under its axle plus
+axle. The field's ruts lie in the tracks only: shot noise of raised-cosine plateaus (Poisson starts of
+rate ``lambda``, exponential depths of mean ``mu_h``, lengths ``2 r + Exp(mu_L)``), whose PSD is
+``2 lambda E[h^2] E|P(n)|^2`` [3]_; a plateau is a box of length ``L - r`` smoothed by the ramp's
+half-sine kernel of unit area, so ``E|P(n)|^2 = K_r(n)^2 (1 - Re[exp(2 pi i n r) / (1 - 2 pi i n mu_L)])
+/ (2 pi^2 n^2)`` with ``K_r(n) = cos(pi n r) / (1 - 4 n^2 r^2)`` (:func:`rut_psd`); with
+``track_ruts`` it is added, enveloped by the patch, to the own part's target PSD. On field A (a rut
+of 2 cm every 20 m, 3 m long) it is 1-3 times the ISO line between 0.1 and 0.5 1/m, the band in which
+the frame IMU's innovations were coloured without it. The rear tyre runs in the front one's track
+(``rear_tyre_track = "front"``): its own part is the front's a wheelbase later, read through a delay
+line of the front's own part ``d1`` (one cell per sample, ``d2`` its far end) with the weights of
+:func:`rear_kernel` about the cell a wheelbase back, the zero-phase filter of response ``sinc(n L_r) /
+sinc(n L_f)`` (the front's part, enveloped over ``L_f``, seen through the rear's patch ``L_r``); the
+chain's prior is that process's stationary covariance along it. With ``"own"`` (the earlier model)
+the two own parts are independent. With the random walk a tyre reads the cell under its axle plus
 ``d_i``, a first-order process of standard deviation ``track_sd`` over ``track_length``. Tying the
 tyres to the line keeps the body's pitch and the hitch's command bounded in the model as they are on
-a field. A tyre's rate ``w'`` over a sample is its step divided by ``dt``. The vertical soil force follows the soil along the pass, a random walk
-in distance with the same leak (``soil_force_walk`` N per sqrt(m)); being in the state, a slow change
-of it is estimated (from the frame's heave and the hitch) and the LQR takes it out as an integrator would.
+a field. A tyre's rate ``w'`` over a sample is its step divided by ``dt``. The vertical soil force
+follows the soil along the pass, a first-order Gauss-Markov process in distance that reverts to its
+mean over ``soil_force_length`` (``soil_force_walk`` N per sqrt(m) of increments); being in the state,
+a change of it is estimated (from the frame's heave and the hitch) and the LQR takes it out as an
+integrator would.
 
 The wheel's reading differs from the ground under it by what it bridges, the clods and stubble it
-rolls on and its sinkage: an error correlated along the pass. Where the settings hold the error
-identified on the field (:class:`~subsoil.estimation.settings.WheelErrorParams`, from the wheel's
-reading against the ground the tine later meets, :mod:`subsoil.estimation.noise_id`) it is a
-Gauss-Markov process in distance: ``m`` first-order lags in series, each ``e_j[k+1] = a e_j[k] +
-(1 - a) e_(j-1)[k]`` with ``a = exp(-dx / length)``, the first driven by white noise scaled so the last
-has the identified standard deviation; the wheel reads ``e_m`` plus white noise of ``white_sd``.
-Without it the wheel's noise is white (``wheel_noise``). These states are stable and cost nothing, so
-the LQR leaves them alone; they are part of the filter's steady state that the LQG's predicted
+rolls on and its sinkage: an error correlated along the pass. A Kalman filter's innovations are white
+exactly when its model has the second-order statistics of what it reads [1]_, so the error's model is
+identified where it shows: on the twin, from the wheel's reading against the ground the tine later
+meets (:mod:`subsoil.estimation.noise_id`, seed 101). Two forms:
+
+- :class:`~subsoil.estimation.settings.WheelErrorMA` (the shipped tables): the wheel reads the ground
+  through the identified weights ``k_m`` of the cells about its point (``wheel_weights``; the
+  least-squares weights of the ground in its reading, so the error is uncorrelated with the ground at
+  those cells) plus an error whose autocovariance ``r_j`` at lags ``j dx`` is the identified one: a
+  moving average ``e[k] = sum_(j=0..q) h_j w[k - j]`` of unit white noise, its taps the minimum-phase
+  factor of the spectrum ``S(f) = r_0 + 2 sum_j r_j cos(2 pi f j)`` (a finite autocovariance with
+  ``S >= 0`` has a factor of ``q + 1`` taps, Fejer-Riesz [2]_), computed by the real cepstrum
+  (:func:`moving_average`) [4]_. The identified sequence is Hann lag-windowed so its spectrum is not
+  negative [5]_; at a spacing other than the identification's it is interpolated in distance (the
+  spectrum then floored at 1e-9 of its peak). The states are the last ``q + 1`` noises, a shift
+  register, read with the taps. On field B the error's autocovariance has compact support (a bridged
+  clod's bump, ~0.17 m) and its spectrum a deep trough at the sampling's Nyquist frequency, which
+  no few first-order lags reproduce: with them the wheel's innovations had lag-1 correlation +0.29.
+- :class:`~subsoil.estimation.settings.WheelErrorParams` (the earlier tables ``[wheel_error_lags]``):
+  a Gauss-Markov process in distance, ``m`` first-order lags in series, each ``e_j[k+1] = a e_j[k] +
+  (1 - a) e_(j-1)[k]`` with ``a = exp(-dx / length)``, the first driven by white noise scaled so the
+  last has the identified standard deviation; the wheel reads ``e_m``.
+
+Either way the wheel's reading adds white noise of ``white_sd`` (the LVDT's). Without an identified
+error the wheel's noise is white (``wheel_noise``). These states are stable and cost nothing, so the
+LQR leaves them alone; they are part of the filter's steady state that the LQG's predicted
 statistics use.
 
 Measurements, ``y = C X + offset + noise`` (with ``F(a)`` the frame point ``a`` ahead of the tine,
@@ -73,7 +107,8 @@ Measurements, ``y = C X + offset + noise`` (with ``F(a)`` the frame point ``a`` 
 =============  ===================================================  ==========================
 sensor         reading                                              noise
 =============  ===================================================  ==========================
-wheel          depth ``G_Nw - F(a_w) + d_set`` (``+ e_m``)           ``wheel_noise`` (``white_sd``)
+wheel          depth ``G_Nw - F(a_w) + d_set`` (``+ e_m``; MA:        ``wheel_noise`` (``white_sd``)
+               ``sum_m k_m G_(Nw + m)`` ``- F(a_w) + d_set + h @ e``)
 ultrasonic     depth ``G_Nu - F(a_u) + d_set``, ``Nu`` moved back by  ``ultrasonic_noise``
                its lag; gated one-sided (sensors/fusion.py)
 hitch          position ``x + v_nominal``                            ``hitch_position_noise``
@@ -82,6 +117,18 @@ gnss           altitude of the body at the tine ``+ c``              ``gnss_alti
 =============  ===================================================  ==========================
 
 Without a wheel or an ultrasonic nothing ties the tine to the soil: :class:`~subsoil.errors.ModelError`.
+
+References
+----------
+.. [1] Kailath, T. (1968). An innovations approach to least-squares estimation, Part I: linear
+   filtering in additive white noise. IEEE Transactions on Automatic Control 13(6), 646-655.
+.. [2] Sayed, A. H. and Kailath, T. (2001). A survey of spectral factorization methods. Numerical
+   Linear Algebra with Applications 8(6-7), 467-496.
+.. [3] Rice, S. O. (1944). Mathematical analysis of random noise. Bell System Technical Journal
+   23(3), 282-332.
+.. [4] Oppenheim, A. V. and Schafer, R. W. (2010). Discrete-Time Signal Processing, 3rd ed.
+   Pearson, Upper Saddle River (the real cepstrum and minimum-phase sequences).
+.. [5] Blackman, R. B. and Tukey, J. W. (1958). The Measurement of Power Spectra. Dover, New York.
 """
 
 from __future__ import annotations
@@ -97,17 +144,18 @@ from scipy.optimize import nnls
 
 from ..errors import ModelError
 from ..machine import Machine
-from ..plant.field import FieldParams, SurfaceParams
+from ..plant.field import FieldParams, RutParams, SurfaceParams
 from ..plant.terrain import iso8608_psd
 from ..plant.tractor import COMBINED_INPUTS, combined_state_space
-from .settings import DEPTH_SENSORS, SENSOR_NAMES, EstimationParams, WheelErrorParams
+from .settings import DEPTH_SENSORS, SENSOR_NAMES, EstimationParams, WheelErrorMA, WheelErrorParams
 
 __all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "Row", "TineModel", "GroundShaping", "tine_model", "ground_shaping", "track_shaping",
            "tyre_kernel",
-           "gauss_markov"]
+           "gauss_markov", "moving_average", "wheel_error_process", "wheel_weights", "rut_psd"]
 _DYN = COMBINED_INPUTS[:6]  # w1, dw1, w2, dw2, f_s, v
 _FIT_POINTS = 200  # log-spaced frequencies of the ground spectrum's fit: many per stage, a numerical choice
 _OWN_FLOOR = 0.05  # least share of the enveloped track's PSD left to a tyre's own part (kernel truncation)
+_SPECTRUM_FLOOR = 1e-9  # least share of its peak an identified error spectrum keeps (so its log exists)
 _ENVELOPE_EDGE = 0.75  # n L where a contact patch's moving average keeps sinc^2 = 0.09 of the power: fit below
 
 
@@ -211,14 +259,27 @@ class GroundShaping:
         the sampled process: ``2 dx sum_j var_j / |(1 - leak z)(1 - pole_j z)|^2``, ``z = exp(-2 pi i n dx)``."""
         return _stage_psd(np.asarray(n, float), dx_m, self.leak, self.poles) @ self.step_var
 
-    def increment_variance(self, cells: np.ndarray) -> np.ndarray:
-        """Variance of ``G_(i + m) - G_i`` over ``m`` cells (m^2) in the stationary process: ``2 (S_00 -
-        (F^m S)_00)`` with ``F`` the recursion of ``(G, s_1 .. s_K)`` and ``S`` its covariance."""
+    def autocovariance(self, cells: int) -> np.ndarray:
+        """Covariance of ``G_(i + m)`` and ``G_i`` for ``m = 0 .. cells`` (m^2) in the stationary
+        process: ``(F^m S)_00`` (:meth:`increment_variance`)."""
+        F, S = self._recursion()
+        out, col = np.empty(int(cells) + 1), S[:, 0].copy()
+        for m in range(out.size):
+            out[m], col = col[0], F @ col
+        return out
+
+    def _recursion(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(F, S)``: the recursion of ``(G, s_1 .. s_K)`` per cell and its stationary covariance."""
         k = self.poles.size
         F = np.zeros((k + 1, k + 1))
         F[0, 0], F[0, 1:], F[1:, 1:] = self.leak, self.poles, np.diag(self.poles)
         U = np.vstack([np.ones(k), np.eye(k)])  # e_j enters s_j and, through it, G the same sample
-        S = solve_discrete_lyapunov(F, U @ np.diag(self.step_var) @ U.T)
+        return F, solve_discrete_lyapunov(F, U @ np.diag(self.step_var) @ U.T)
+
+    def increment_variance(self, cells: np.ndarray) -> np.ndarray:
+        """Variance of ``G_(i + m) - G_i`` over ``m`` cells (m^2) in the stationary process: ``2 (S_00 -
+        (F^m S)_00)`` with ``F`` the recursion of ``(G, s_1 .. s_K)`` and ``S`` its covariance."""
+        F, S = self._recursion()
         m = np.asarray(cells, int)
         out, col, lag = np.empty(m.size), S[:, 0].copy(), 0
         for i in np.argsort(m):
@@ -271,8 +332,40 @@ def _coherent_response(n, surface: SurfaceParams, contact_length_m: float):
     return surface.tyre_coherence * np.exp(-n / surface.tyre_coherence_cutoff) * np.sinc(n * contact_length_m)
 
 
+def rut_psd(ruts: RutParams | None, n) -> np.ndarray:
+    """One-sided PSD (m^3) of a track's ruts at spatial frequencies ``n`` (1/m), as the twin draws
+    them: Poisson starts at ``density``, exponential depths of mean ``depth_mean``, raised-cosine
+    plateaus of ``2 ramp + Exp(length_mean)``, overlaps neglected (shot noise, module docstring)."""
+    n = np.asarray(n, float)
+    if ruts is None or ruts.density == 0.0 or ruts.depth_mean == 0.0:
+        return np.zeros_like(n)
+    r, mu = ruts.edge_length, ruts.length_mean
+    w = 2.0 * math.pi * n
+    # a plateau is a box of length L - r smoothed by the ramp's half-sine kernel of unit area
+    u = 2.0 * n * r
+    near = np.abs(1.0 - u) < 1e-6  # the kernel's transform is pi / 4 there (a removable singularity)
+    ramp = np.where(near, math.pi / 4.0, np.cos(0.5 * math.pi * u) / np.where(near, 1.0, 1.0 - u**2))
+    box = 0.5 * (1.0 - np.real(np.exp(1j * w * r) / (1.0 - 1j * w * mu))) / (math.pi * n) ** 2
+    return 2.0 * ruts.density * 2.0 * ruts.depth_mean**2 * ramp**2 * box
+
+
+def rear_kernel(contact_lengths_m: tuple[float, float], dx_m: float) -> np.ndarray:
+    """Weights ``k_m``, ``m = -M .. M`` (``M dx`` the rear contact patch's length), by which the rear
+    tyre reads the front one's own track part ``M`` cells either side of a wheelbase back: the
+    zero-phase filter of response ``sinc(n L_r) / sinc(n L_f)`` up to the rear patch's first null
+    ``n = 1 / L_r`` and zero above (the front's part, enveloped over ``L_f``, seen through the rear's
+    ``L_r``), by frequency sampling as :func:`tyre_kernel`."""
+    front, back = contact_lengths_m
+    reach = max(1, int(round(back / dx_m)))
+    n = np.linspace(0.0, 0.5 / dx_m, _FIT_POINTS * 8)
+    inside = n * back < 1.0
+    response = np.where(inside, np.sinc(n * back) / np.where(inside, np.sinc(n * front), 1.0), 0.0)
+    m = np.arange(-reach, reach + 1)
+    return trapezoid(response[None, :] * np.cos(2.0 * math.pi * np.outer(m, n) * dx_m), n, axis=1) * 2.0 * dx_m
+
+
 def track_shaping(surface: SurfaceParams, contact_length_m: float, dx_m: float,
-                  params: EstimationParams) -> GroundShaping:
+                  params: EstimationParams, ruts: RutParams | None = None) -> GroundShaping:
     """The part of a tyre's enveloped track the tine's line does not share, per cell ``dx_m`` (module
     docstring). ``spectrum``: the same stages fitted to ``Gd(n) (sinc^2(n L) - K(n)^2)``, ``K`` the
     response of :func:`tyre_kernel` (so the tyre's input has the enveloped track's PSD), over the
@@ -288,7 +381,8 @@ def track_shaping(surface: SurfaceParams, contact_length_m: float, dx_m: float,
         response = np.cos(2.0 * math.pi * np.outer(n, m) * dx_m) @ kernel
         enveloped = np.sinc(n * contact_length_m) ** 2
         # the kernel's truncation may pass a little more than the coherent part: keep a floor of it
-        return iso8608_psd(n, surface) * np.maximum(enveloped - response**2, _OWN_FLOOR * enveloped)
+        own = iso8608_psd(n, surface) * np.maximum(enveloped - response**2, _OWN_FLOOR * enveloped)
+        return own + rut_psd(ruts, n) * enveloped
 
     hi = min(surface.n_max, 0.5 / dx_m, _ENVELOPE_EDGE / contact_length_m)
     return _fit_stages(target, surface.n_min, hi, dx_m, _band_leak(surface, dx_m), params.ground_stages, surface)
@@ -331,6 +425,58 @@ def gauss_markov(error: WheelErrorParams, dx_m: float) -> tuple[np.ndarray, np.n
     return F, scale * g, scale**2 * S
 
 
+def moving_average(error: WheelErrorMA, dx_m: float) -> np.ndarray:
+    """Taps ``h_0 .. h_q`` of the wheel's error as a moving average of unit white noise sampled every
+    ``dx_m``, ``e[k] = sum_j h_j w[k - j]``, whose autocovariance at lags ``j dx_m`` is the identified
+    one (module docstring): the identified autocovariance interpolated in distance to this spacing
+    (zero beyond its last lag), its spectrum (floored where the interpolation made it negative) and
+    the minimum-phase factor of that spectrum by the real cepstrum, truncated to ``q + 1`` taps."""
+    acov = np.asarray(error.autocovariance, float)
+    span = error.lag_spacing * (acov.size - 1)
+    q = max(1, int(math.floor(span / dx_m + 1e-9)))
+    r = np.interp(dx_m * np.arange(q + 1), error.lag_spacing * np.arange(acov.size), acov, right=0.0)
+    size = 1 << max(12, int(math.ceil(math.log2(64 * (q + 1)))))
+    two_sided = np.zeros(size)
+    two_sided[:q + 1], two_sided[size - q:] = r, r[1:][::-1]
+    spectrum = np.fft.fft(two_sided).real
+    spectrum = np.maximum(spectrum, _SPECTRUM_FLOOR * spectrum.max())
+    cep = np.fft.ifft(np.log(spectrum)).real
+    fold = np.zeros(size)  # the causal part of the cepstrum: log of the minimum-phase factor
+    fold[0], fold[1:size // 2], fold[size // 2] = 0.5 * cep[0], cep[1:size // 2], 0.5 * cep[size // 2]
+    return np.fft.ifft(np.exp(np.fft.fft(fold))).real[:q + 1]
+
+
+def wheel_weights(error: WheelErrorMA, dx_m: float) -> dict[int, float]:
+    """Cell offset -> weight of the ground in the wheel's reading at spacing ``dx_m``: the identified
+    weights as a density in distance, interpolated linearly to these cells (their sum kept)."""
+    k = np.asarray(error.ground_weights, float)
+    reach = k.size // 2
+    if abs(dx_m - error.lag_spacing) <= 1e-9 * error.lag_spacing:
+        return {m - reach: float(w) for m, w in enumerate(k)}
+    span = reach * error.lag_spacing
+    cells = np.arange(-int(math.ceil(span / dx_m)), int(math.ceil(span / dx_m)) + 1)
+    w = np.interp(cells * dx_m, error.lag_spacing * np.arange(-reach, reach + 1), k, left=0.0, right=0.0)
+    if not np.any(w):  # the weights' span lies within one of these cells
+        w = (cells == 0).astype(float)
+    w *= k.sum() / w.sum()
+    return {int(m): float(v) for m, v in zip(cells, w) if v != 0.0}
+
+
+def wheel_error_process(error: WheelErrorParams | WheelErrorMA, dx_m: float):
+    """``(F, g, h, S)``: the wheel's correlated error as states ``e[k+1] = F e[k] + g w``, ``w`` unit
+    white noise, read as ``h @ e``; ``S`` their stationary covariance (module docstring)."""
+    if isinstance(error, WheelErrorMA):
+        h = moving_average(error, dx_m)
+        m = h.size  # the last m noises, newest first
+        g = np.zeros(m)
+        g[0] = 1.0
+        return np.eye(m, k=-1), g, h, np.eye(m)
+    F, g, S = gauss_markov(error, dx_m)
+    h = np.zeros(g.size)
+    h[-1] = 1.0
+    return F, g, h, S
+
+
 def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: float, setpoint_m: float,
                params: EstimationParams, sensors=("wheel",), computation_delay: int = 0,
                preview_m: float | None = None) -> TineModel:
@@ -365,10 +511,20 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     labels += [f"u_pending{i}" for i in range(d)]
     i_f, i_g0 = 8, 9
     i_u = i_g0 + n_ground + 1
-    # the shaped processes: the ground entering at the front cell, the two tyres' track differences
+    # the rear tyre in the front one's track: its own part is the front's, a wheelbase later (a delay line)
+    in_track = params.rear_tyre_track == "front"
+    # the rear tyre reads the front's own part through the difference of their contact patches, over
+    # the chain's cells about a wheelbase back (rear_kernel); the chain reaches the kernel's far end
+    rear = rear_kernel(contact, dx) if in_track else np.zeros(0)
+    n_wb = int(round(tp.wheelbase / dx)) + rear.size // 2 if in_track else 0
+    # the shaped processes: the ground entering at the front cell, the tyres' track differences
     shapes = [("ground", i_g0 + n_ground, ground_shaping(field.surface, speed_m_s, dx, params))]
-    shapes += [(f"track{j + 1}", 6 + j, track_shaping(field.surface, contact[j], dx, params)) for j in range(2)]
-    i_s = i_u + d
+    shapes += [(f"track{j + 1}", 6 + j, track_shaping(field.surface, contact[j], dx, params,
+                                                                    field.ruts if params.track_ruts else None))
+               for j in range(1 if in_track else 2)]
+    i_tr = i_u + d
+    labels += [f"rear_track{i + 1}" for i in range(n_wb - 1)]
+    i_s = i_tr + max(n_wb - 1, 0)
     slope_at, noise_at, n_slopes, n_noise = [], [], 0, 0
     for name, _, shape in shapes:
         slope_at.append(i_s + n_slopes)
@@ -377,7 +533,9 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
         labels += [f"{name}_slope{j}" for j in range(k)]
         n_slopes, n_noise = n_slopes + k, n_noise + shape.poles.size
     wheel_error = params.wheel_error if "wheel" in sensors else None
-    n_we = 0 if wheel_error is None else int(wheel_error.order)
+    if wheel_error is not None:
+        F_we, g_we, h_we, S_we = wheel_error_process(wheel_error, dx)
+    n_we = 0 if wheel_error is None else g_we.size
     i_we = i_s + n_slopes
     labels += [f"wheel_error{j}" for j in range(n_we)]
     offsets = []
@@ -392,7 +550,7 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     ss = combined_state_space(machine.hitch_model(), machine.tractor_model())
     dyn = control.c2d(ss[:, [COMBINED_INPUTS.index(k) for k in _DYN]], dt, method="zoh")
     phi, gam = np.asarray(dyn.A), np.asarray(dyn.B)
-    a = math.exp(-dx / params.ground_leak_length)  # the soil force's leak
+    a = math.exp(-dx / params.soil_force_length)  # the soil force reverts to its mean over this length
 
     A = np.zeros((n, n))
     B = np.zeros(n)
@@ -414,12 +572,21 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
                 Gw[i_sl + k, i_n + j] = 1.0
                 k += 1
         stage_var += list(shape.step_var)
+    if in_track:  # d1 -> rear_track1 -> ... -> d2, one cell per sample
+        chain = [6] + list(range(i_tr, i_tr + n_wb - 1)) + [7]
+        for src, dst in zip(chain[:-1], chain[1:]):
+            A[dst, src] = 1.0
     W = np.diag(stage_var + [params.soil_force_walk**2 * dx] + ([1.0] if n_we else []))
     for j, (w, dw) in enumerate(((0, 1), (2, 3))):
         # w_j = the ground's mean over the contact patch + d_j, held over the sample at its start; w' the
         # sample's mean rate (w[k+1] - w[k]) / dt
         reach = kernels[j].size // 2
-        rows = [(i_g0 + axle[j] + m, kernels[j][m + reach]) for m in range(-reach, reach + 1)] + [(6 + j, 1.0)]
+        rows = [(i_g0 + axle[j] + m, kernels[j][m + reach]) for m in range(-reach, reach + 1)]
+        if in_track and j == 1:
+            back = int(round(tp.wheelbase / dx))
+            rows += [(chain[back + m], rear[m + rear.size // 2]) for m in range(-(rear.size // 2), rear.size // 2 + 1)]
+        else:
+            rows += [(6 + j, 1.0)]
         for r, weight in rows:
             A[:6, r] += weight * gam[:, w]
             A[:6] += weight * np.outer(gam[:, dw], A[r] - np.eye(n)[r]) / dt
@@ -435,7 +602,6 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     else:
         B[:6] = gam[:, 5]
     if n_we:
-        F_we, g_we, S_we = gauss_markov(wheel_error, dx)
         A[i_we:i_we + n_we, i_we:i_we + n_we] = F_we
         Gw[i_we:i_we + n_we, -1] = g_we
     if "imu" in sensors:
@@ -464,7 +630,11 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
             c = -frame(machine.sensor_ahead_of_tine(s))
             c[i_g0 + cell[s]] = 1.0
             if s == "wheel" and n_we:
-                c[i_we + n_we - 1] = 1.0
+                c[i_we:i_we + n_we] = h_we
+                if isinstance(wheel_error, WheelErrorMA):
+                    c[i_g0 + cell[s]] = 0.0
+                    for m, k in wheel_weights(wheel_error, dx).items():
+                        c[i_g0 + cell[s] + m] += k
                 sd = wheel_error.white_sd
             else:
                 sd = params.wheel_noise if s == "wheel" else params.ultrasonic_noise
@@ -489,7 +659,8 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     # prior: machine at rest (hitch about nominal), ground cells about the set depth, growing ahead
     p0 = np.zeros(n)
     p0[0] = params.initial_hitch_sd**2
-    for j, (_, _, shape) in enumerate(shapes[1:]):
+    for j in range(2):
+        shape = shapes[1 + (0 if in_track else j)][2]
         p0[6 + j] = shape.variance if spectral else params.track_sd**2
     p0[i_f] = params.initial_force_sd**2
     p0[i_g0 + 1:i_g0 + n_ground + 1] = params.initial_depth_sd**2 + shapes[0][2].increment_variance(np.arange(1, n_ground + 1))
@@ -505,6 +676,12 @@ def tine_model(machine: Machine, field: FieldParams, *, speed_m_s: float, fs: fl
     if "gnss" in sensors:
         p0[idx["gnss_offset"]] = params.gnss_altitude_noise**2
     P0 = np.diag(p0)
+    if in_track:
+        # the chain holds one track's own part over a wheelbase and more: its prior is that process's
+        # stationary covariance along it (d1 and d2 its ends), not independent cells
+        acov = shapes[1][2].autocovariance(n_wb) if spectral else params.track_sd**2 * np.exp(
+            -dx * np.arange(n_wb + 1) / params.track_length)
+        P0[np.ix_(chain, chain)] = acov[np.abs(np.subtract.outer(np.arange(n_wb + 1), np.arange(n_wb + 1)))]
     if n_we:
         P0[i_we:i_we + n_we, i_we:i_we + n_we] = S_we
     dynamic = np.arange(i_we + n_we)  # all but the sensor offsets (random walks the LQR cannot hold)

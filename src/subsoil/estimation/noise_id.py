@@ -12,6 +12,14 @@ calibration's, not noise) is fitted by the model of :func:`~subsoil.estimation.m
 white noise plus ``order`` first-order lags in series: ``c(0) = sd^2 + white_sd^2``, ``c(k) = sd^2
 rho_k`` with ``rho_k`` that model's autocorrelation, by least squares over lags out to
 ``max_lag_m``. The result is the preset's ``[wheel_error.<field>]`` table.
+
+Where those lags leave the filter's innovations coloured (a clod bridged by the wheel makes a bump of
+compact support, a spectrum no few lags match near the sampling's Nyquist frequency),
+:func:`fit_wheel_autocovariance` keeps the autocovariance itself, out to ``max_lag_m``: the biased
+estimate (positive semi-definite), the LVDT's white variance taken from lag 0, times a Hann lag window
+so the truncated sequence keeps a non-negative spectrum (Blackman, R. B. and Tukey, J. W. (1958). The
+Measurement of Power Spectra. Dover, New York); the model realises it as a moving average
+(:func:`~subsoil.estimation.model.moving_average`).
 """
 
 from __future__ import annotations
@@ -24,9 +32,9 @@ from scipy.optimize import least_squares
 
 from ..errors import DataError
 from .model import gauss_markov
-from .settings import WheelErrorParams
+from .settings import WheelErrorMA, WheelErrorParams
 
-__all__ = ["wheel_error", "WheelErrorFit", "fit_wheel_error"]
+__all__ = ["wheel_error", "WheelErrorFit", "fit_wheel_error", "fit_wheel_autocovariance", "ground_weights"]
 
 
 def wheel_error(passes, ahead_m: float, skip_s: float = 0.0) -> np.ndarray:
@@ -86,3 +94,42 @@ def fit_wheel_error(error: np.ndarray, dx_m: float, *, order: int = 2, max_lag_m
     sd2, white2, length = np.exp(fit.x)
     params = WheelErrorParams(sd=math.sqrt(sd2), length=float(length), order=int(order), white_sd=math.sqrt(white2))
     return WheelErrorFit(params, lags * dx_m, cov, model(fit.x))
+
+
+def ground_weights(passes, ahead_m: float, dx_m: float, reach: int, skip_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(weights, error)``: the least-squares weights ``k_m``, ``m = -reach .. reach``, of the ground
+    ``m dx_m`` beyond the wheel's point in its reading (the frame taken out, each field's mean apart),
+    and the wheel's error against that weighted ground, (fields, samples), as :func:`wheel_error`'s."""
+    x = passes.x_m
+    keep = (passes.t_s >= skip_s) & (x + ahead_m + reach * dx_m <= x[-1])
+    if keep.sum() < 4 * (2 * reach + 1):
+        raise DataError(f"the pass is too short to see the tine reach the wheel's point {ahead_m:g} m ahead")
+    reading = passes.depth_measured_m[:, keep] + passes.tine_height_m[:, keep] + ahead_m * passes.frame_pitch_rad[:, keep]
+    offsets = dx_m * np.arange(-reach, reach + 1)
+    ground = np.stack([np.array([np.interp(x[keep] + ahead_m + o, x, s) for s in passes.surface_m]) for o in offsets], -1)
+    reading = reading - reading.mean(axis=1, keepdims=True)
+    ground = ground - ground.mean(axis=1, keepdims=True)
+    weights = np.linalg.lstsq(ground.reshape(-1, offsets.size), reading.ravel(), rcond=None)[0]
+    return weights, reading - ground @ weights
+
+
+def fit_wheel_autocovariance(error: np.ndarray, dx_m: float, *, white_sd: float, max_lag_m: float,
+                             weights=(1.0,)) -> WheelErrorMA:
+    """The autocovariance of ``error`` (fields, samples ``dx_m`` apart; each field's mean apart) out to
+    ``max_lag_m``, less ``white_sd^2`` at lag 0, times a Hann lag window (module docstring); the
+    wheel reads the ground with ``weights`` (:func:`ground_weights`; one: the point under it)."""
+    e = np.asarray(error, float)
+    if e.ndim != 2 or not np.all(np.isfinite(e)):
+        raise DataError("the wheel's error must be finite samples, one row per field")
+    q = int(round(max_lag_m / dx_m))
+    if not 1 <= q <= e.shape[1] // 4:
+        raise DataError(f"{e.shape[1]} samples {dx_m:g} m apart cannot give an autocovariance out to {max_lag_m:g} m")
+    e = e - e.mean(axis=1, keepdims=True)
+    n = e.shape[1]
+    cov = np.array([np.sum(e[:, :n - k] * e[:, k:]) / (e.shape[0] * n) for k in range(q + 1)])
+    cov[0] -= white_sd**2
+    if not cov[0] > 0:
+        raise DataError(f"the error's variance is not above the white part's {white_sd:g} m")
+    window = 0.5 * (1.0 + np.cos(math.pi * np.arange(q + 1) / (q + 1)))
+    return WheelErrorMA(autocovariance=tuple(float(c) for c in cov * window), lag_spacing=float(dx_m),
+                        white_sd=float(white_sd), ground_weights=tuple(float(k) for k in weights))

@@ -18,7 +18,7 @@ from pathlib import Path
 from ..config import build, param, read_preset
 from ..errors import ConfigError
 
-__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "GROUND_MODELS", "WheelErrorParams", "EstimationParams", "LqgParams",
+__all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "GROUND_MODELS", "REAR_TYRE_TRACKS", "WheelErrorParams", "WheelErrorMA", "EstimationParams", "LqgParams",
            "load_estimation", "load_lqg_params"]
 
 #: Inputs the estimator can take, besides the valve command it always has.
@@ -28,6 +28,9 @@ DEPTH_SENSORS = ("wheel", "ultrasonic")
 #: Ground models of the estimator (:func:`subsoil.estimation.model.ground_shaping`): the field's
 #: ISO 8608 spectrum over its band, or the random walk matched to it at ``ground_match_frequency``.
 GROUND_MODELS = ("spectrum", "random_walk")
+#: The rear tyre's track in the estimator's model: the front tyre's (it runs in it, a wheelbase later) or
+#: a track difference of its own, independent of the front's.
+REAR_TYRE_TRACKS = ("front", "own")
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,34 @@ class WheelErrorParams:
     order: int = param("1", ge=1, le=2, doc="first-order lags in series (2: a smooth error)")
     white_sd: float = param("m", gt=0, doc="white part per reading")
 
+    def describe(self) -> str:
+        return f"{1e3 * self.sd:.2f} mm over {self.order} x {self.length:g} m lags"
+
+
+@dataclass(frozen=True)
+class WheelErrorMA:
+    """Section ``[wheel_error.<field>]`` with an ``autocovariance``: the wheel's depth reading minus the
+    ground under it as a moving average in distance whose autocovariance at lags ``0, lag_spacing, 2
+    lag_spacing, ...`` is the identified one (lag-windowed), plus white noise of ``white_sd``."""
+
+    autocovariance: tuple[float, ...] = param("m^2", doc="of the correlated part, lag 0 first")
+    lag_spacing: float = param("m", gt=0, doc="distance between its lags (the identification's sampling)")
+    white_sd: float = param("m", gt=0, doc="white part per reading")
+    ground_weights: tuple[float, ...] = param("1", doc="of the ground lag_spacing apart about the wheel's point "
+                                                       "in its reading, an odd number centred there")
+
+    def __post_init__(self) -> None:
+        if len(self.ground_weights) % 2 != 1:
+            raise ConfigError("wheel_error: 'ground_weights' needs an odd number of weights, centred on the wheel's point")
+        acov = self.autocovariance
+        if len(acov) < 2 or not acov[0] > 0 or any(abs(c) > acov[0] for c in acov[1:]):
+            raise ConfigError("wheel_error: 'autocovariance' needs lag 0 > 0 and at least one more lag, none "
+                              "larger in size than lag 0")
+
+    def describe(self) -> str:
+        return (f"{1e3 * self.autocovariance[0] ** 0.5:.2f} mm, a moving average over "
+                f"{self.lag_spacing * (len(self.autocovariance) - 1):.2f} m")
+
 
 @dataclass(frozen=True)
 class EstimationParams:
@@ -51,20 +82,24 @@ class EstimationParams:
     ground_stages: int = param("1", ge=1, le=8, doc="first-order stages of the ground's slope (spectrum model)")
     tyre_coherence_reach: float = param("m", gt=0, doc="ground either side of an axle that shares the tyre's track (spectrum model)")
     ground_match_frequency: float = param("Hz", gt=0, doc="the random-walk model matches the ISO 8608 PSD here")
-    ground_leak_length: float = param("m", gt=0, doc="length over which the soil force (and the random-walk ground) revert to their mean")
+    ground_leak_length: float = param("m", gt=0, doc="length over which the random-walk ground and its tracks revert to their mean")
+    rear_tyre_track: str = param("", choices=REAR_TYRE_TRACKS, doc="the rear tyre's track: the front one's, a "
+                                                                    "wheelbase later, or one of its own")
+    track_ruts: bool = param("", doc="the tyre tracks' own part carries the field preset's ruts (their PSD)")
     track_sd: float = param("m", gt=0, doc="difference of a tyre's track from the tine's line")
     track_length: float = param("m", gt=0, doc="its correlation length along the pass")
     wheel_noise: float = param("m", gt=0, doc="wheel depth reading vs the soil the tine meets")
     ultrasonic_noise: float = param("m", gt=0, doc="ultrasonic depth reading on clean soil")
     hitch_position_noise: float = param("V", gt=0, doc="lower-link position feedback")
     gnss_altitude_noise: float = param("m", gt=0, doc="GNSS altitude per fix")
+    soil_force_length: float = param("m", gt=0, doc="length over which the vertical soil force reverts to its mean")
     soil_force_walk: float = param("N/m^0.5", gt=0, doc="random-walk rate of the vertical soil force along the pass")
     initial_force_sd: float = param("N", gt=0, doc="vertical soil force at the start, about the model's")
     initial_depth_sd: float = param("m", gt=0, doc="ground between sensors and tine at the start")
     initial_hitch_sd: float = param("V", gt=0, doc="hitch position at the start")
     inputs: tuple[str, ...] = param("", choices=SENSOR_NAMES, doc="the sensors the LQG of a trial reads")
     #: the wheel's identified error on the field the settings were loaded for (None: white ``wheel_noise``)
-    wheel_error: WheelErrorParams | None = None
+    wheel_error: WheelErrorParams | WheelErrorMA | None = None
     #: the field preset ``wheel_error`` was identified on
     field: str | None = None
 
@@ -107,8 +142,10 @@ def load_estimation(name_or_path: str | Path = "default", field: str | None = No
     errors = table.get("wheel_error", {})
     if not isinstance(errors, dict) or not all(isinstance(v, dict) for v in errors.values()):
         raise ConfigError(f"{where}: 'wheel_error' must hold one table per field preset, [wheel_error.<field>]")
-    # every field's table is checked, so a bad one is found whichever field is driven
-    wheel = {k: build(WheelErrorParams, v, where=where, section=f"wheel_error.{k}") for k, v in errors.items()}
+    # every field's table is checked, so a bad one is found whichever field is driven; an identified
+    # autocovariance is a moving average (WheelErrorMA), else Gauss-Markov lags (WheelErrorParams)
+    wheel = {k: build(WheelErrorMA if "autocovariance" in v else WheelErrorParams, v, where=where,
+                      section=f"wheel_error.{k}") for k, v in errors.items()}
     if field is None:
         return params
     name = Path(str(field)).stem if str(field).endswith(".toml") else str(field)

@@ -12,6 +12,59 @@ def test_cpus_is_the_process_affinity():
     assert threads.cpus() == len(os.sched_getaffinity(0))
 
 
+def test_cpus_without_affinity_is_the_machines_count(monkeypatch):
+    monkeypatch.delattr(os, "sched_getaffinity")  # not Linux
+    monkeypatch.setattr(os, "cpu_count", lambda: 6)
+    assert threads.cpus() == 6
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # unknown: one
+    assert threads.cpus() == 1
+
+
+def test_a_share_caps_the_cpus_and_none_lifts_it(monkeypatch):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)))
+    try:
+        threads.share(3)
+        assert threads.cpus() == 3
+        assert len(threads.row_blocks(10_000, 64)) == 3
+        threads.share(20)  # a share above the affinity leaves the affinity
+        assert threads.cpus() == 8
+        threads.share(0)   # at least one
+        assert threads.cpus() == 1
+    finally:
+        threads.share(None)
+    assert threads.cpus() == 8
+
+
+def test_field_blocks_share_the_cpus_with_their_transforms(monkeypatch):
+    """Each block's inverse FFTs get the block's share of the CPUs, not all of them (no threads in threads)."""
+    import numpy as np
+    from scipy import fft
+
+    from subsoil.plant import terrain
+    from subsoil.plant.field import load_field
+    from subsoil.sim.rng import field_generators
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(4)))
+    seen = []
+    irfft = fft.irfft
+
+    def spy(*a, workers=None, **k):
+        seen.append(workers)
+        return irfft(*a, workers=workers, **k)
+
+    monkeypatch.setattr(terrain.fft, "irfft", spy)
+    gens = field_generators(3, 4 * terrain._FIELDS_PER_THREAD)
+    terrain.realise_fields(load_field("field-b"), 2.0, gens)
+    seen = [w for w in seen if w is not None]  # (the sinkage's smoothing takes scipy's default, one)
+    assert seen and set(seen) == {1}  # four blocks on four CPUs: one FFT worker each
+    seen.clear()
+    terrain.realise_fields(load_field("field-b"), 2.0, gens[:terrain._FIELDS_PER_THREAD])
+    assert set(seen) - {None} == {4}  # one block: the FFTs take every CPU
+    # and the split does not change a field (fresh generators: a drawn one has moved on)
+    np.testing.assert_array_equal(terrain.realise_fields(load_field("field-b"), 2.0, field_generators(3, 3)).soil,
+                                  terrain.realise_fields(load_field("field-b"), 2.0, field_generators(3, len(gens))).soil[:3])
+
+
 @pytest.mark.parametrize(("rows", "least", "most", "blocks"), [
     (1000, 64, 2, [(0, 500), (500, 1000)]),
     (127, 64, 2, [(0, 127)]),                    # not two threads' worth: one block
@@ -26,7 +79,7 @@ def test_row_blocks_cover_the_rows_in_order_with_sizes_within_one(rows, least, m
 
 
 def test_row_blocks_default_to_the_cpus(monkeypatch):
-    monkeypatch.setattr(threads, "cpus", lambda: 4)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(4)))
     assert len(threads.row_blocks(10_000, 64)) == 4
     assert len(threads.row_blocks(200, 64)) == 3  # 200 // 64 = 3 blocks of at least 64 rows
 

@@ -13,17 +13,30 @@ from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
-__all__ = ["cpus", "row_blocks", "on_threads", "run_tasks"]
+__all__ = ["cpus", "share", "row_blocks", "on_threads", "run_tasks"]
 
 T = TypeVar("T")
 
+#: this process's share of the machine when it is one of several workers (:func:`share`), or None
+_SHARE: int | None = None
+
 
 def cpus() -> int:
-    """The CPUs this process may run on (its affinity on Linux, else the machine's count)."""
+    """The CPUs this process may run on: its affinity on Linux (else the machine's count), at most its
+    :func:`share` when it is one of a pool's workers."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        n = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+        n = max(1, os.cpu_count() or 1)
+    return n if _SHARE is None else min(n, _SHARE)
+
+
+def share(n: int | None) -> None:
+    """Let this process use at most ``n`` CPUs from now on (None: all it may run on). A pool of ``w``
+    worker processes gives each ``cpus() // w`` in its initializer, so their threads together do not
+    outnumber the CPUs."""
+    global _SHARE
+    _SHARE = None if n is None else max(1, int(n))
 
 
 def row_blocks(rows: int, least_per_thread: int, threads: int | None = None) -> list[tuple[int, int]]:

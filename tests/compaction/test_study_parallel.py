@@ -67,3 +67,13 @@ def test_an_error_in_a_worker_is_the_serial_error(mapping, pidf_json):
                             workers=workers)
         messages.append(str(err.value))
     assert messages[0] == messages[1] and messages[0].startswith("nothing to map")
+
+
+def test_a_studys_workers_each_take_their_share_of_the_cpus():
+    from subsoil import threads
+    from subsoil.compaction.study import _executor
+
+    workers = 2
+    with _executor(workers) as pool:
+        seen = {pool.submit(threads.cpus).result() for _ in range(4)}
+    assert seen == {max(1, threads.cpus() // workers)}

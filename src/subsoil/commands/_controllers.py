@@ -34,22 +34,23 @@ def add_plant(parser) -> None:
                              "(default: the machine preset's reduced model)")
 
 
-def design_lqg_for(machine, field_name: str, speed_m_s: float, *, setpoint_m: float, fs: float | None = None,
-                   field=None, **options) -> dict:
+def design_lqg_for(machine, field_name: str, speed_m_s: float, *, setpoint_m: float, settings=None,
+                   fs: float | None = None, field=None, estimation=None, **options) -> dict:
     """The controller JSON of the LQG with preview for a pass of ``machine`` on the field preset
-    ``field_name`` (or its loaded ``field``) at ``speed_m_s``: at ``fs`` (default the simulation preset's
-    control rate) with its computation delay, on the estimation preset's inputs and the wheel's error
-    identified on that field; ``options`` (sensors, weights, a target activity) go to ``design_lqg``."""
+    ``field_name`` (or its loaded ``field``) at ``speed_m_s``: at ``fs`` (default the control rate of
+    ``settings``, the simulation preset's by default) with their computation delay, on the estimation
+    preset's inputs and the wheel's error identified on that field (or the given ``estimation``);
+    ``options`` (sensors, weights, a target activity) go to ``design_lqg``."""
     from ..design.lqg import design_lqg  # noqa: PLC0415
     from ..estimation.settings import load_estimation  # noqa: PLC0415
     from ..plant.field import load_field  # noqa: PLC0415
     from ..sim.settings import load_sim_settings  # noqa: PLC0415
 
-    settings = load_sim_settings()
+    settings = settings or load_sim_settings()
     return design_lqg(machine, load_field(field_name) if field is None else field, speed_m_s=speed_m_s,
                       fs=settings.control_rate if fs is None else fs, setpoint_m=setpoint_m,
-                      computation_delay=settings.computation_delay, estimation=load_estimation(field=field_name),
-                      **options)
+                      computation_delay=settings.computation_delay,
+                      estimation=load_estimation(field=field_name) if estimation is None else estimation, **options)
 
 
 def controller_from_arg(value: str, machine, settings, plant_path: str | None = None, *, field=None,
@@ -73,8 +74,8 @@ def controller_from_arg(value: str, machine, settings, plant_path: str | None = 
     if value == "lqg":
         if field is None or speed_m_s is None:
             raise DataError("--controller lqg is designed for a pass's field and speed; this command has neither")
-        obj = design_lqg_for(machine, field_name, speed_m_s, setpoint_m=settings.setpoint_depth,
-                             fs=settings.control_rate, field=field)
+        obj = design_lqg_for(machine, field_name, speed_m_s, setpoint_m=settings.setpoint_depth, settings=settings,
+                             field=field)
         return from_json(obj), "lqg"
     if value in DESIGN_TYPES:
         plant = load_model(plant_path)[0] if plant_path else None

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..threads import cpus
+from ..threads import cpus, share
 from .kriging import MapGrid, krige_grid
 from .mapping import check_map_options, map_samples, output_folder, write_products
 from .model import DraughtModel
@@ -146,7 +146,8 @@ def _executor(workers: int):
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
     if "forkserver" in methods:
         ctx.set_forkserver_preload([__name__])
-    return ProcessPoolExecutor(workers, mp_context=ctx)
+    # each worker's threads (kriging, field draws) take its share of the CPUs, not all of them
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=share, initargs=(max(1, cpus() // workers),))
 
 
 def _realise_truth(s: SurveySettings, truth_seq: np.random.SeedSequence) -> SoilTruth:

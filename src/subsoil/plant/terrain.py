@@ -118,7 +118,8 @@ def _profile_length(n_points: int, dx: float, n_min: float) -> int:
 
 
 def synthesise_profiles(
-    surface: SurfaceParams, n_points: int, dx: float, *, batch: int, rng: np.random.Generator
+    surface: SurfaceParams, n_points: int, dx: float, *, batch: int, rng: np.random.Generator,
+    workers: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Tine-line and tyre-track profiles, each (batch, n_points), by the spectral method (one FFT each).
 
@@ -157,8 +158,10 @@ def synthesise_profiles(
     # a block of fields at a time keeps the spectra's temporaries small (the rows are independent)
     raw = np.empty((min(batch, _SYNTH_BLOCK), 2, n_k.size))
     # a few fields' transforms do not repay a second worker
-    # (each field's transform is its own, so the numbers do not depend on the workers)
-    workers = cpus() if batch >= _FIELDS_PER_THREAD else 1
+    # the inverse FFTs' threads (default: all CPUs for a large batch; each field's transform is its
+    # own, so the numbers do not depend on them)
+    if workers is None:
+        workers = cpus() if batch >= _FIELDS_PER_THREAD else 1
     # the spectra, their lines outside the band zero for every block
     spectra = np.zeros((2, min(batch, _SYNTH_BLOCK), n_k.size), complex)
     for r0 in range(0, batch, _SYNTH_BLOCK):
@@ -609,9 +612,10 @@ def realise_fields(
     # Each field is drawn from its own generator and prepared row by row, so a block of the batch drawn
     # on its own is those rows of the whole: the blocks are drawn on threads and stacked.
     layers = {}
+    fft_workers = max(1, cpus() // len(blocks))  # the blocks' threads share the CPUs, no threads in threads
 
     def part(a: int, b: int) -> np.ndarray:
-        surface = _realise(field, length_m, _FieldStreams(gens[a:b]), dx, lead_m)
+        surface = _realise(field, length_m, _FieldStreams(gens[a:b]), dx, lead_m, fft_workers)
         for name in LAYERS:  # each thread copies its rows in (the first to finish sizes the layers)
             arr = getattr(surface, name)
             layers.setdefault(name, np.empty((len(gens), arr.shape[1])))[a:b] = arr
@@ -621,7 +625,8 @@ def realise_fields(
     return FieldSurface(x=grids[0], **layers)
 
 
-def _realise(field: FieldParams, length_m: float, src, dx: float, lead_m: float) -> FieldSurface:
+def _realise(field: FieldParams, length_m: float, src, dx: float, lead_m: float,
+             fft_workers: int | None = None) -> FieldSurface:
     for name, value in (("length_m", length_m), ("dx", dx)):
         if not (math.isfinite(value) and value > 0):
             raise ModelError(f"{name} must be > 0, got {value!r}")
@@ -637,7 +642,7 @@ def _realise(field: FieldParams, length_m: float, src, dx: float, lead_m: float)
     n_points = int(round((length_m + lead_m - x0) / dx)) + 1
     x = x0 + dx * np.arange(n_points)
     batch = src.batch
-    tine, tyre = synthesise_profiles(field.surface, n_points, dx, batch=batch, rng=src)
+    tine, tyre = synthesise_profiles(field.surface, n_points, dx, batch=batch, rng=src, workers=fft_workers)
     steps = _steps(field.steps, x, batch, src)
     ruts = _ruts(field.ruts, x, batch, src)
     return FieldSurface(

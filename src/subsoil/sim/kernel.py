@@ -56,6 +56,7 @@ import numpy as np
 from ..controllers.discrete_tf import DiscreteTF
 from ..controllers.pid import PID
 from ..plant.soil import soil_draught_model
+from ..threads import cpus, row_blocks
 from .bank import ControllerBank
 
 
@@ -233,7 +234,7 @@ def set_threads(batch: int) -> int:
     :data:`FIELDS_PER_THREAD` fields each, at most numba's thread count); returns that number."""
     import numba  # noqa: PLC0415 (loaded with the kernel)
 
-    threads = max(1, min(numba.config.NUMBA_NUM_THREADS, batch // FIELDS_PER_THREAD))
+    threads = len(row_blocks(batch, FIELDS_PER_THREAD, min(numba.config.NUMBA_NUM_THREADS, cpus())))
     numba.set_num_threads(threads)
     return threads
 

@@ -186,7 +186,7 @@ class Twin:
         # paper, from a stream of its own (not a field's), so the calibration does not depend on the batch.
         self.calibration = self.wheel.calibrate(generator("wheel calibration", seed))
         # What the sensors and tyres run on and the soil along the line, each from the surface (and the
-        # soil lines) alone: for a large batch on two threads (numpy releases the interpreter).
+        # soil lines) alone: for a large batch on threads (numpy releases the interpreter).
         dx = self.surface.dx
 
         def tyre(contact: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,7 @@
 """The documentation ships with the code, and nothing cites what a user does not have.
 
 Users clone the repository: they have ``docs/`` but not the project's internal specification files
-nor its issue tracker. So code, presets, CLI text, the READMEs, the analysis and the benchmarks cite
+nor its issue tracker. So code, presets, CLI text, the READMEs, the analysis, the benchmarks and the tests cite
 ``docs/`` or the literature, never ``system.md``, ``architecture.md`` (ours is ``docs/structure.md``), ``shared/``
 or an issue number; and every ``docs/...`` path they cite, and every relative link of the Markdown
 pages, leads to a file that exists.
@@ -17,7 +17,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 #: where a citation must not come back (README.md is a file, the rest are folders)
-SCANNED = ("src", "docs", "analysis", "benchmarks", "README.md")
+SCANNED = ("src", "docs", "analysis", "benchmarks", "tests", "README.md")
+#: this file names the forbidden citations as its test data
+NOT_SCANNED = ("tests/test_docs.py",)
 TEXT_SUFFIXES = {".py", ".md", ".toml", ".txt", ".dbc", ".json", ".cfg", ".ini", ".rst"}
 
 
@@ -36,7 +38,7 @@ def _files():
         top = ROOT / name
         paths = [top] if top.is_file() else sorted(top.rglob("*"))
         for p in paths:
-            if p.is_file() and p.suffix in TEXT_SUFFIXES and not any(
+            if p.is_file() and p.suffix in TEXT_SUFFIXES and _rel(p) not in NOT_SCANNED and not any(
                     part == "__pycache__" or part.endswith(".egg-info") for part in p.parts):
                 yield p
 

@@ -10,7 +10,7 @@ from subsoil.errors import ConfigError, ModelError
 
 
 def test_illustrative_operating_point():
-    # system.md 2.5: D = -6 + 5*1.5 - 0.1*15 + 0.0111*15^2 = 2.4975 kN (~2.5 kN)
+    # the shipped illustrative model at its operating point: D = -6 + 5*1.5 - 0.1*15 + 0.0111*15^2 = 2.4975 kN (~2.5 kN)
     m = load_draught_model()
     assert m.illustrative and m.source == "illustrative"
     assert m.draught_kn(1.5, 15.0, 0.15) == pytest.approx(2.4975, abs=1e-12)

@@ -68,7 +68,7 @@ def test_lp_gradient_matches_finite_differences():
 
 @pytest.mark.parametrize("kind,n", [("full", 2048), ("odd", 4096), ("random-odd", 4096)])
 def test_optimised_crest_factor_acceptance(kind, n):
-    # issue 4: >= 30 lines over 0.05-1.1 Hz, crest factor <= 1.5, better than Schroeder on the same lines
+    # the experiment design's targets: >= 30 lines over 0.05-1.1 Hz, crest factor <= 1.5, better than Schroeder on the same lines
     ms = design_multisine(FS, n, 0.05, 1.1, kind=kind, phases="optimised", cache=False)  # the optimiser itself
     assert ms.lines.size >= 30
     assert ms.crest_factor <= 1.5, ms.crest_factor

@@ -19,7 +19,7 @@ def test_shipped_presets_are_listed_and_load():
 
 def test_paper_facts_in_presets():
     a, b, asphalt = load_field("field-a"), load_field("field-b"), load_field("asphalt")
-    # system.md 3: field A near w = 2.5-3, Gd(n0) of order 1e-3 m^3; n0 = 0.1 cycles/m
+    # the field presets' reading of the paper: field A near w = 2.5-3, Gd(n0) of order 1e-3 m^3; n0 = 0.1 cycles/m
     assert 2.5 <= a.surface.waviness <= 3.0
     assert 3e-4 <= a.surface.gd_n0 <= 3e-3
     assert a.surface.n0 == b.surface.n0 == 0.1

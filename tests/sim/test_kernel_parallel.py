@@ -10,6 +10,7 @@ profiles equals its definition.
 
 import dataclasses
 import math
+import os
 
 import numba
 import numpy as np
@@ -29,6 +30,7 @@ from subsoil.sim.closed_loop import run_pass
 from subsoil.sim.rng import BatchRNG, field_generators
 from subsoil.sim.settings import load_sim_settings
 from subsoil.sim.twin import Twin
+from subsoil.threads import row_blocks
 
 ONE_THREAD = 10**9  # fields per thread: never a second thread
 
@@ -110,24 +112,29 @@ def test_a_stretch_run_again_starts_where_it_started(monkeypatch):
         np.testing.assert_allclose(getattr(again, name), getattr(ref, name), rtol=0, atol=1e-12, err_msg=name)
 
 
-def test_fields_drawn_on_threads_are_the_fields_drawn_one_by_one(monkeypatch):
+@pytest.mark.parametrize("cpus", [2, 3])
+def test_fields_drawn_on_threads_are_the_fields_drawn_one_by_one(monkeypatch, cpus):
     field = load_field("field-a")
-    batch = 2 * terrain._FIELDS_PER_THREAD + 3  # two threads
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)))  # as many threads, whatever the box
+    batch = cpus * terrain._FIELDS_PER_THREAD + 3
+    cuts = [a for a, _ in row_blocks(batch, terrain._FIELDS_PER_THREAD)]
+    assert len(cuts) == cpus
     threaded = realise_fields(field, 2.0, field_generators(9, batch))
     monkeypatch.setattr(terrain, "_FIELDS_PER_THREAD", ONE_THREAD)
     serial = realise_fields(field, 2.0, field_generators(9, batch))
     gens = field_generators(9, batch)
     for layer in LAYERS:
         np.testing.assert_array_equal(getattr(threaded, layer), getattr(serial, layer), err_msg=layer)
-    half = batch // 2
-    for i in (0, half, half + 1, batch - 1):  # either side of the threads' cut
+    for i in sorted({0, batch - 1, *cuts, *(c - 1 for c in cuts[1:])}):  # either side of every threads' cut
         one = realise_field(field, 2.0, batch=1, rng=gens[i])
         for layer in LAYERS:
             np.testing.assert_array_equal(getattr(threaded, layer)[i], getattr(one, layer)[0], err_msg=layer)
 
 
-def test_noise_refilled_on_threads_is_each_fields_own_stream():
-    batch = 2 * rng_module._FIELDS_PER_THREAD + 1
+@pytest.mark.parametrize("cpus", [2, 3])
+def test_noise_refilled_on_threads_is_each_fields_own_stream(monkeypatch, cpus):
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(cpus)))
+    batch = cpus * rng_module._FIELDS_PER_THREAD + 1
     r = BatchRNG(field_generators(4, batch), 50)
     got = np.concatenate([r.standard_normal((batch, k)) for k in (30, 40, 90, 1)], axis=1)
     want = np.stack([g.standard_normal(161) for g in field_generators(4, batch)])

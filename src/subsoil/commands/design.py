@@ -107,8 +107,8 @@ def _run_lqg(args) -> int:
     # the wheel's error as identified on this field (the preset's [wheel_error.<field>]), as the trial's LQG
     estimation = load_estimation(field=args.field)
     sensors = None if args.sensors is None else tuple(s.strip() for s in args.sensors.split(","))
-    obj = design_lqg_for(machine, args.field, args.speed, setpoint_m=settings.setpoint_depth, fs=args.fs,
-                         sensors=sensors, speed_weight=args.speed_weight, target_activity=args.target_activity)
+    obj = design_lqg_for(machine, args.field, args.speed, setpoint_m=settings.setpoint_depth, settings=settings,
+                         fs=args.fs, estimation=estimation, sensors=sensors, speed_weight=args.speed_weight, target_activity=args.target_activity)
     if args.out:
         lti.save_model(args.out, obj)
         progress(args, f"wrote {args.out}")

@@ -205,6 +205,41 @@ def test_a_sensor_module_on_the_isobus_at_another_bit_rate_is_refused(tmp_path, 
     assert not (tmp_path / "run.sqlite").exists()
 
 
+@pytest.mark.parametrize("table, lines, message", [
+    ("channels.frame_heave",
+     ['source = { value = "can", unit = "", source = "assumed" }', 'unit = { value = "m", unit = "", source = "assumed" }',
+      'can_message = { value = "AnalogInputs2", unit = "", source = "assumed" }',
+      'can_signal = { value = "Ain7", unit = "", source = "assumed" }',
+      'gain = { value = 0.1, unit = "m/V", source = "assumed" }', 'offset = { value = -0.5, unit = "m", source = "assumed" }',
+      'staleness = { value = 0.2, unit = "s", source = "assumed" }',
+      'min = { value = -0.5, unit = "m", source = "assumed" }', 'max = { value = 0.5, unit = "m", source = "assumed" }'],
+     "'channels.frame_heave': the twin gives a sensor module no frame_heave (it gives lvdt in V, hitch_position in V, "
+     "ultrasonic in m, draught in N, moisture in %, frame_pitch in rad), so the CAN sensor link cannot carry it"),
+    ("channels.hitch_position",
+     ['source = { value = "can", unit = "", source = "assumed" }', 'unit = { value = "%", unit = "", source = "assumed" }',
+      'can_message = { value = "AnalogInputs2", unit = "", source = "assumed" }',
+      'can_signal = { value = "Ain6", unit = "", source = "assumed" }',
+      'gain = { value = 10.0, unit = "%/V", source = "assumed" }', 'offset = { value = 0.0, unit = "%", source = "assumed" }',
+      'staleness = { value = 0.1, unit = "s", source = "assumed" }',
+      'min = { value = 0.0, unit = "%", source = "assumed" }', 'max = { value = 100.0, unit = "%", source = "assumed" }'],
+     "'channels.hitch_position.unit': the twin gives a sensor module hitch_position in V, not %, so the CAN sensor "
+     "link cannot carry it"),
+])
+def test_a_can_channel_the_twin_cannot_supply_is_refused_for_the_sensor_link(tmp_path, capsys, table, lines, message):
+    from importlib import resources
+
+    from subsoil.hardware.sources.settings import replace_section
+
+    text = (resources.files("subsoil") / "presets/sensors/rig-can.toml").read_text()
+    preset = tmp_path / "sensors.toml"
+    preset.write_text(replace_section(text, table, lines))
+    code = main(["run", "--fast", "--duration", "1", "--sensor-link", "can", "--sensors", str(preset),
+                 "--log", str(tmp_path / "run.sqlite")])
+    assert code == 2
+    assert capsys.readouterr().err.strip() == f"subsoil run: error: {preset}: {message}"
+    assert not (tmp_path / "run.sqlite").exists()
+
+
 def test_the_summary_counts_the_cycles_whose_command_was_at_its_limits(tmp_path, capsys):
     """A PIDF with every gain x50 bang-bangs: the summary says so, with the log's own counts."""
     assert main(["design", "--controller", "pidf", "--out", str(tmp_path / "pidf.json")]) == 0

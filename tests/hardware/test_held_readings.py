@@ -5,14 +5,17 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import math
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from subsoil.hardware.settings import load_realtime
-from subsoil.hardware.sim import SimBackend, SimGnss, channel_values
-from subsoil.hardware.sources import load_sensors
+from subsoil.hardware.sim import TWIN_CHANNEL_UNITS, SimBackend, SimGnss, channel_values
+from subsoil.hardware.sources import ChannelSensors, example_dbc_path, load_sensors
 from subsoil.hardware.sources.can_module import HeldReadings, message_period_s
+from subsoil.hardware.sources.settings import replace_section
 from subsoil.machine import load_machine
 from subsoil.plant.field import load_field
 from subsoil.sim.rng import generator
@@ -29,7 +32,7 @@ VALUES = {"lvdt": 3.14159, "hitch_position": 4.56789, "ultrasonic": 0.432109, "d
 
 
 def _link() -> HeldReadings:
-    return HeldReadings(SENSORS, step_s=STEP, fallback_period_s=0.01)
+    return HeldReadings(SENSORS, step_s=STEP, fallback_period_s=0.01, supplied=TWIN_CHANNEL_UNITS)
 
 
 def _cantools_value(channel: str, value: float) -> float:
@@ -179,3 +182,73 @@ def test_advance_sampled_leaves_the_pass_as_it_is_and_samples_the_steps_asked():
         b.advance_sampled(5.0, 1 / RATE, [4, 4])
     with pytest.raises(ValueError, match="must increase"):
         b.advance_sampled(5.0, 1 / RATE, [11])
+
+
+# --- presets the link must read as a tractor does, or refuse --------------------------------------
+RIG_CAN_TEXT = (resources.files("subsoil") / "presets/sensors/rig-can.toml").read_text()
+
+
+def _rig_can_variant(tmp_path, *, dbc_text: str | None = None, sections: dict | None = None) -> Path:
+    """rig-can with its DBC replaced by ``dbc_text`` and tables replaced by ``sections`` (name -> the
+    table's lines without its header; appended when rig-can has no such table)."""
+    text = RIG_CAN_TEXT
+    if dbc_text is not None:
+        (tmp_path / "module.dbc").write_text(dbc_text)
+        text = text.replace('dbc = { value = "example"', 'dbc = { value = "module.dbc"', 1)
+    for name, lines in (sections or {}).items():
+        text = replace_section(text, name, lines)
+    path = tmp_path / "sensors.toml"
+    path.write_text(text)
+    return path
+
+
+def test_after_a_not_available_lvdt_frame_the_age_counts_from_the_last_good_one_as_on_a_tractor():
+    link = _link()
+    now = [0.0]
+    tractor = ChannelSensors(SENSORS, [link.decoder], clock=lambda: now[0])  # the same readings, read as a run does
+    link.send(0, VALUES)
+    assert link.read(0)[2] == tractor.read().age_s == 0.0
+    link.send(6, {**VALUES, "lvdt": math.nan})  # the module sends "not available" in the next frame
+    values, faults, age = link.read(10)
+    now[0] = 10 * STEP
+    assert "not available" in dict(faults)["lvdt"]
+    assert age == pytest.approx(10 * STEP, abs=1e-12)  # since the frame of step 0, not infinite
+    assert tractor.read().age_s == age
+
+
+def test_an_lvdt_not_on_can_is_read_as_the_direct_sim_reads_it(tmp_path):
+    iio = ['root = { value = "/sys/bus/iio/devices", unit = "", source = "assumed" }',
+           'device = { value = "ads1115", unit = "", source = "assumed" }']
+    lvdt = ['source = { value = "iio", unit = "", source = "assumed" }',
+            'unit = { value = "V", unit = "", source = "assumed" }',
+            'iio_channel = { value = 0, unit = "1", source = "assumed" }',
+            'gain = { value = 1.0, unit = "V/V", source = "assumed" }',
+            'staleness = { value = 0.1, unit = "s", source = "assumed" }',
+            'min = { value = 0.0, unit = "V", source = "assumed" }', 'max = { value = 10.0, unit = "V", source = "assumed" }']
+    settings = load_sensors(_rig_can_variant(tmp_path, sections={"iio": iio, "channels.lvdt": lvdt}))
+    assert [c.name for c in settings.sourced("iio")] == ["lvdt"]
+    linked = _backend(4, HeldReadings(settings, step_s=STEP, fallback_period_s=0.01, supplied=TWIN_CHANNEL_UNITS))
+    direct = _backend(4)
+    for k in range(12):
+        a, b = linked.read(), direct.read()
+        assert a.age_s == b.age_s == 0.0  # not the infinite age of an LVDT that never comes on CAN
+        assert a.lvdt_v == b.lvdt_v
+        assert a.channel_faults == ()
+        linked.write(5.0 + 0.1 * k)
+        direct.write(5.0 + 0.1 * k)
+
+
+def test_a_message_sent_faster_than_the_plant_step_is_read_at_every_step(tmp_path):
+    dbc = example_dbc_path().read_text().replace("BO_ 2566852736 20;", "BO_ 2566852736 2;")
+    settings = load_sensors(_rig_can_variant(tmp_path, dbc_text=dbc))
+    link = HeldReadings(settings, step_s=STEP, fallback_period_s=0.01, supplied=TWIN_CHANNEL_UNITS)
+    assert link.period_s["AnalogInputs1"] == 0.002  # 2 ms against the plant's 3.33 ms
+    stamp = lambda k: {**VALUES, "lvdt": 0.001 * k}  # noqa: E731
+    link.send(0, stamp(0))
+    for k in range(1, 31):
+        due = link.due(k - 1, k)
+        assert due == (k,)  # a 2 ms message has a frame on every plant step
+        link.send(k, stamp(k))
+        values, faults, age = link.read(k)
+        assert round(values["lvdt_v"] / 0.001) == k
+        assert age == 0.0 and faults == []

@@ -266,7 +266,8 @@ def _sensor_link(options: RunOptions):
     """The sim's sensor link: None (direct), or the sensor module's frames of the ``--sensors`` preset's CAN
     channels, on the twin's plant step; a message without a DBC cycle time is sent as often as the rig's
     module sends it (every step of the rig's twin, the rig preset's ``step_rate``). Refuses a link
-    without a preset, and a preset without the link (it would be ignored)."""
+    without a preset, a preset without the link (it would be ignored), and a CAN channel the twin does
+    not supply (:data:`~.sim.TWIN_CHANNEL_UNITS`)."""
     link = options.sensor_link or "direct"
     if link not in SENSOR_LINKS:
         raise ConfigError(f"--sensor-link {link!r}: must be one of {', '.join(SENSOR_LINKS)}")
@@ -280,12 +281,13 @@ def _sensor_link(options: RunOptions):
                           "sensor module carries (e.g. rig-can, what the rig's module sends)")
     from ..sim.settings import load_sim_settings  # noqa: PLC0415
     from .rig.settings import load_rig  # noqa: PLC0415
+    from .sim import TWIN_CHANNEL_UNITS  # noqa: PLC0415
     from .sources import load_sensors  # noqa: PLC0415
     from .sources.can_module import HeldReadings  # noqa: PLC0415
 
     # the twin steps at the simulation preset's plant rate (SimBackend checks the link has its step)
     return HeldReadings(load_sensors(options.sensors), step_s=1.0 / load_sim_settings().plant_rate,
-                        fallback_period_s=1.0 / load_rig().twin.step_rate)
+                        fallback_period_s=1.0 / load_rig().twin.step_rate, supplied=TWIN_CHANNEL_UNITS)
 
 
 # --- replay -------------------------------------------------------------------------------------------

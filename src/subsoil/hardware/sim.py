@@ -25,7 +25,9 @@ CAN come instead as that preset's sensor module sends them: sampled from the twi
 a frame old; the twin's pass is the same number for number (it is only sampled between the cycles).
 The values a module's channels take are the twin's (:func:`channel_values`), as the rig sends them (so a
 frame pitch on CAN is the twin's, without the frame IMU's errors); the other readings (GNSS, a frame
-IMU's heave, the hitch's end-stop report) stay direct.
+IMU's heave, the hitch's end-stop report, a channel the preset does not put on CAN) stay direct. A CAN
+channel the twin gives no module (frame heave), or not in the twin's unit (hitch position in %), is
+refused (:data:`TWIN_CHANNEL_UNITS`).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from pyproj import Transformer
 from .backend import SensorFrame
 from .convert import DepthConversion
 
-__all__ = ["SimBackend", "SimGnss", "channel_values", "pass_length_m"]
+__all__ = ["SimBackend", "SimGnss", "TWIN_CHANNEL_UNITS", "channel_values", "pass_length_m"]
 
 
 def pass_length_m(speed_m_s: float, duration_s: float, rate_hz: float) -> float:
@@ -49,15 +51,21 @@ def pass_length_m(speed_m_s: float, duration_s: float, rate_hz: float) -> float:
     return speed_m_s * (duration_s + 2.0 / rate_hz)
 
 
+#: The sensor channels the twin gives a sensor module: channel -> (unit, field of the twin's readings).
+_MODULE_CHANNELS = {"lvdt": ("V", "lvdt_v"), "hitch_position": ("V", "hitch_position_v"),
+                    "ultrasonic": ("m", "ultrasonic_m"), "draught": ("N", "draught_n"),
+                    "moisture": ("%", "moisture_pct"), "frame_pitch": ("rad", "frame_pitch_rad")}
+#: Their units (channel -> unit): the channels, and only those, a CAN sensor link of the twin carries.
+TWIN_CHANNEL_UNITS = {name: unit for name, (unit, _) in _MODULE_CHANNELS.items()}
+
+
 def channel_values(readings, i: int = 0) -> dict[str, float]:
     """Field ``i`` of the twin's ``readings`` as the sensor channels of a sensors preset (channel -> value
-    in its unit): what a sensor module wired to the twin's sensors sends (the rig's devices and the sim's
-    CAN link). The frame pitch is the twin's own, without a frame IMU's errors; the twin has no channel
-    for the others (a module sends them as not available)."""
-    r = readings
-    return {"lvdt": float(r.lvdt_v[i]), "hitch_position": float(r.hitch_position_v[i]),
-            "ultrasonic": float(r.ultrasonic_m[i]), "draught": float(r.draught_n[i]),
-            "moisture": float(r.moisture_pct[i]), "frame_pitch": float(r.frame_pitch_rad[i])}
+    in its unit, :data:`TWIN_CHANNEL_UNITS`): what a sensor module wired to the twin's sensors sends (the
+    rig's devices and the sim's CAN link). The frame pitch is the twin's own, without a frame IMU's
+    errors; the twin has no channel for the others (the rig's module sends them as not available, the
+    sim's link refuses them)."""
+    return {name: float(getattr(readings, field)[i]) for name, (_, field) in _MODULE_CHANNELS.items()}
 
 
 class SimGnss:
@@ -194,7 +202,9 @@ class SimBackend:
         if self.sensor_link is not None:
             held, faults, age = self.sensor_link.read(self.twin.k)
             values.update(held)
-            link = {"age_s": age, "channel_faults": tuple(faults)}
+            link = {"channel_faults": tuple(faults)}
+            if age is not None:  # None: the LVDT is not on CAN, read directly as above
+                link["age_s"] = age
         return SensorFrame(t_s=float(r.t_s), speed_m_s=self.twin.speed, depth_true_m=float(r.depth_true_m[0]),
                            saturated=at_stop, nmea=nmea, **values, **link)
 

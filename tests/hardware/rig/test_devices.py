@@ -19,7 +19,7 @@ from subsoil.hardware.rig.devices import CanSensorModule, IioTree, NmeaPort, for
 from subsoil.hardware.rig.faults import parse_injection
 from subsoil.hardware.rig.settings import load_rig
 from subsoil.hardware.sources import load_sensors
-from subsoil.hardware.sources.can_module import CanSensorModule as ModuleReader
+from subsoil.hardware.sources.can_module import CanSensorReader
 from subsoil.hardware.sources.iio import IioAdcSource
 
 RIG = load_rig()
@@ -45,7 +45,7 @@ def test_the_sensor_module_frames_decode_to_the_twin_values_through_the_run_s_re
     channel = f"rig-dev-{os.getpid()}-{next(_channels)}"
     module = CanSensorModule(CAN, can.Bus(interface="virtual", channel=channel), period_s=0.01)
     reader_bus = can.Bus(interface="virtual", channel=channel)
-    reader = ModuleReader(CAN.load_dbc(), CAN.sourced("can"), bus=reader_bus)
+    reader = CanSensorReader(CAN.load_dbc(), CAN.sourced("can"), bus=reader_bus)
     try:
         module.update(VALUES)
         module.start()

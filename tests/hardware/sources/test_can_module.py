@@ -8,7 +8,7 @@ import cantools
 import pytest
 
 from subsoil.hardware.sources import example_dbc_path, load_sensors, open_sensor_source
-from subsoil.hardware.sources.can_module import CanSensorModule
+from subsoil.hardware.sources.can_module import CanSensorReader, channels_by_message
 
 from source_helpers import entry
 
@@ -73,9 +73,17 @@ def test_signals_from_the_bus_are_calibrated_into_the_frame(write_preset, db):
         rx.shutdown()
 
 
+def test_channels_are_grouped_by_the_message_that_carries_them_in_the_preset_s_order(write_preset):
+    settings = load_sensors(_preset(write_preset, "sources-group"))
+    grouped = channels_by_message(settings.sourced("can"))
+    assert {m: [(sig, c.name) for sig, c in carried] for m, carried in grouped.items()} == {
+        "AnalogInputs1": [("Ain1", "lvdt"), ("Ain2", "draught")], "AnalogInputs2": [("Ain5", "frame_pitch")]}
+    assert all(c is settings.channel(c.name) for carried in grouped.values() for _, c in carried)
+
+
 def test_a_not_available_code_is_a_fault_naming_the_signal(db, clock):
     settings = load_sensors("can-module")
-    module = CanSensorModule(db, settings.sourced("can"), clock=clock)
+    module = CanSensorReader(db, settings.sourced("can"), clock=clock)
     module.on_message(_frame(db, "AnalogInputs1", Ain1=65.535, Ain2=1.0))  # 0xFFFF: J1939 "not available"
     r = module.latest()
     assert r["lvdt"].error == ("AnalogInputs1.Ain1 = 65.535 V is outside its DBC range [0, 64.255] V "
@@ -85,7 +93,7 @@ def test_a_not_available_code_is_a_fault_naming_the_signal(db, clock):
 
 def test_a_short_frame_is_counted_and_ignored(db, clock):
     settings = load_sensors("can-module")
-    module = CanSensorModule(db, settings.sourced("can"), clock=clock)
+    module = CanSensorReader(db, settings.sourced("can"), clock=clock)
     good = _frame(db, "AnalogInputs1", Ain1=2.0)
     module.on_message(can.Message(arbitration_id=good.arbitration_id, is_extended_id=True, data=good.data[:3]))
     module.on_message(can.Message(arbitration_id=0x123, data=b"\x00" * 8))  # someone else's frame
@@ -98,7 +106,7 @@ def test_a_module_that_stops_sending_goes_stale(db, clock):
     from subsoil.hardware.sources import ChannelSensors
 
     settings = load_sensors("can-module")
-    module = CanSensorModule(db, settings.sourced("can"), clock=clock)
+    module = CanSensorReader(db, settings.sourced("can"), clock=clock)
     src = ChannelSensors(settings.__class__(where=settings.where, channels=settings.sourced("can")[:2]),
                          [module], clock=clock)
     module.on_message(_frame(db, "AnalogInputs1", Ain1=5.0, Ain2=1.0))

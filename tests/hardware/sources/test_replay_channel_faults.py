@@ -13,7 +13,7 @@ from subsoil.hardware.loop import ControlLoop, VirtualClock
 from subsoil.hardware.replay import ReplayBackend
 from subsoil.hardware.settings import load_realtime
 from subsoil.hardware.sources import ChannelSensors, example_dbc_path, load_sensors
-from subsoil.hardware.sources.can_module import CanSensorModule
+from subsoil.hardware.sources.can_module import CanSensorReader
 from subsoil.machine import load_machine
 from subsoil.runlog import RunLogReader, RunLogWriter
 from subsoil.controllers.base import ManualMode
@@ -49,7 +49,7 @@ class ModuleBackend:
         self.db = cantools.database.load_file(str(example_dbc_path()))
         settings = load_sensors("can-module")
         chans = settings.sourced("can")[:2]  # lvdt, draught
-        self.module = CanSensorModule(self.db, chans, clock=clock)
+        self.module = CanSensorReader(self.db, chans, clock=clock)
         self.sensors = ChannelSensors(settings.__class__(where="test", channels=chans), [self.module], clock=clock)
         self.k = 0
         self.rng = np.random.default_rng(4)

@@ -97,6 +97,36 @@ def test_a_dbc_path_is_relative_to_the_preset_file(write_preset, tmp_path):
     assert str(exc.value) == f"{missing}: 'can.dbc': no such DBC file {tmp_path / 'gone.dbc'}"
 
 
+@pytest.mark.parametrize("source", ["can", "iio"])
+def test_a_gain_of_zero_is_refused_at_load(write_preset, tmp_path, source):
+    # a reading that does not move with its signal has no raw value to send for it (raw_of divides by the gain)
+    draught = (can_channel("draught", "N", "AnalogInputs1", "Ain2", gain=0.0, lo=-1000.0, hi=20000.0) if source == "can"
+               else iio_channel("draught", 1, "N", 0.0, -1000.0, 20000.0))
+    lvdt = (can_channel("lvdt", "V", "AnalogInputs1", "Ain1") if source == "can"
+            else iio_channel("lvdt", 0, "V", 1.0, 0.0, 10.0))
+    path = write_preset(CAN if source == "can" else iio_section(tmp_path), lvdt, draught)
+    with pytest.raises(ConfigError) as exc:
+        load_sensors(path)
+    assert str(exc.value) == f"{path}: 'channels.draught.gain' must not be 0 (the reading would not follow its signal)"
+
+
+def test_a_channel_on_a_signed_dbc_signal_is_refused_at_load(write_preset, tmp_path):
+    from subsoil.hardware.sources import example_dbc_path
+
+    text = example_dbc_path().read_text().replace("Ain2 : 16|16@1+ (0.001,0) [0|64.255]",
+                                                  "Ain2 : 16|16@1- (0.001,0) [-32.768|32.767]")
+    (tmp_path / "signed.dbc").write_text(text)
+    dbc = CAN.replace('"example"', '"signed.dbc"')
+    fine = write_preset(dbc, can_channel("lvdt", "V", "AnalogInputs1", "Ain1"), name="fine.toml")
+    assert load_sensors(fine).channel("lvdt").can_signal == "Ain1"  # the DBC itself is not refused
+    path = write_preset(dbc, can_channel("lvdt", "V", "AnalogInputs1", "Ain1"),
+                        can_channel("draught", "N", "AnalogInputs1", "Ain2", lo=-1000.0, hi=20000.0))
+    with pytest.raises(ConfigError) as exc:
+        load_sensors(path)
+    assert str(exc.value) == (f"{path}: 'channels.draught.can_signal': AnalogInputs1.Ain2 is signed; only unsigned "
+                              f"signals are read (SAE J1939: all ones is 'not available')")
+
+
 @pytest.mark.parametrize("parts, message", [
     (lambda root: [iio_section(root), iio_channel("draught", 1, "N", 1.0, 0.0, 1.0)],
      "missing section '[channels.lvdt]' (the depth channel)"),

@@ -32,7 +32,7 @@ from pathlib import Path
 import can
 
 from ...errors import ConfigError
-from ..sources.can_module import encode_frame, message_period_s
+from ..sources.can_module import channels_by_message, encode_frame, message_period_s
 from ..sources.settings import raw_of
 from .pty import client_present, discard_input, open_port
 
@@ -62,10 +62,7 @@ class CanSensorModule:
         self._paused: set[str] = set()
         self._silent = False
         self.channels = settings.sourced("can")
-        # message -> [(signal, channel)]
-        self.messages: dict[str, list] = {}
-        for c in self.channels:
-            self.messages.setdefault(c.can_message, []).append((c.can_signal, c))
+        self.messages = channels_by_message(self.channels)  # message -> [(signal, channel)]
         self._period = {name: message_period_s(self.db.get_message_by_name(name), period_s) for name in self.messages}
         self.sent = 0
         self._stop = threading.Event()

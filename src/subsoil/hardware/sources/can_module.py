@@ -3,9 +3,9 @@
 The sensors preset maps channels to DBC messages and signals (checked against the DBC when the preset
 is loaded). Frames arrive on a python-can bus handed in by the caller; a :class:`can.Notifier` thread
 (its reader blocks on the bus, waking every ``NOTIFIER_POLL_S`` only to see whether it should stop)
-calls :meth:`CanSensorModule.on_message`, which decodes the messages the preset uses and keeps the
+calls :meth:`CanSensorReader.on_message`, which decodes the messages the preset uses and keeps the
 newest value of each of their signals with its arrival time (:func:`~subsoil.hardware.isobus.received_at`).
-A test or a rig may call :meth:`~CanSensorModule.on_message` directly instead.
+A test or a rig may call :meth:`~CanSensorReader.on_message` directly instead.
 
 A decoded value outside the signal's DBC range is a reading with an error: J1939 modules send all
 ones for "not available" and the range just below for "error", both above the signal's maximum. A
@@ -27,11 +27,22 @@ from fractions import Fraction
 
 import can
 
+from ...errors import ConfigError
 from ..isobus import NOTIFIER_POLL_S, received_at
+from .composite import ChannelJudge
 from .reading import Reading
 from .settings import raw_of
 
-__all__ = ["CanSensorModule", "HeldReadings", "encode_frame", "message_period_s"]
+__all__ = ["CanSensorReader", "HeldReadings", "channels_by_message", "encode_frame", "message_period_s"]
+
+
+def channels_by_message(channels) -> dict[str, list]:
+    """The ``can`` ``channels`` (ChannelSettings) by the DBC message that carries them: message name ->
+    ``[(signal name, channel)]``, in the preset's order."""
+    out: dict[str, list] = {}
+    for c in channels:
+        out.setdefault(c.can_message, []).append((c.can_signal, c))
+    return out
 
 
 def message_period_s(message, fallback_s: float) -> float:
@@ -64,8 +75,8 @@ def encode_frame(message, carried, values: dict[str, float]) -> can.Message:
     return can.Message(arbitration_id=message.frame_id, is_extended_id=message.is_extended_frame, data=payload)
 
 
-class CanSensorModule:
-    """The ``source = "can"`` channels of a sensors preset.
+class CanSensorReader:
+    """The ``source = "can"`` channels of a sensors preset, read from their sensor module's frames.
 
     Parameters
     ----------
@@ -84,11 +95,10 @@ class CanSensorModule:
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.clock = clock
         self._lock = threading.Lock()
-        self._wanted: dict[tuple[int, bool], tuple] = {}  # (frame id, extended) -> (message, {signal: channel})
-        for c in channels:
-            msg = db.get_message_by_name(c.can_message)
-            key = (msg.frame_id, bool(msg.is_extended_frame))
-            self._wanted.setdefault(key, (msg, {}))[1][c.can_signal] = c.name
+        self._wanted: dict[tuple[int, bool], tuple] = {}  # (frame id, extended) -> (message, [(signal, channel)])
+        for name, carried in channels_by_message(channels).items():
+            msg = db.get_message_by_name(name)
+            self._wanted[(msg.frame_id, bool(msg.is_extended_frame))] = (msg, [(s, c.name) for s, c in carried])
         self.channels = tuple(c.name for c in channels)
         self._latest: dict[str, Reading] = {}
         self.received = 0
@@ -109,7 +119,7 @@ class CanSensorModule:
                 self.malformed += 1
             return
         readings = {}
-        for sig_name, channel in wanted.items():
+        for sig_name, channel in wanted:
             value = float(values[sig_name])
             sig = message.get_signal_by_name(sig_name)
             lo, hi = sig.minimum, sig.maximum
@@ -142,11 +152,19 @@ class HeldReadings:
     each message the preset uses goes out every DBC cycle time from the run's start (:func:`message_period_s`;
     frame ``j`` at ``j`` periods, sampled at the last plant step at or before that time), carrying its
     channels' values encoded with cantools as the rig's module encodes them (:func:`encode_frame`), and
-    is decoded as a run reads it (:class:`CanSensorModule`). A read at a time takes each message's newest
+    is decoded as a run reads it (:class:`CanSensorReader`). A read at a time takes each message's newest
     frame at or before it, held until the next, and judges the channels as a tractor's sensor source
-    does (:func:`~subsoil.hardware.sources.composite.judge_channels`: calibration, not available,
-    staleness, plausible range). Left out, as small against a 20 ms frame: the frame's time on the bus
-    (about 0.5 ms at 250 kbit/s) and the adapter's latency.
+    does (:class:`~subsoil.hardware.sources.composite.ChannelJudge`: calibration, not available,
+    staleness, plausible range, and the LVDT's age counted from its last good reading). Left out, as
+    small against a 20 ms frame: the frame's time on the bus (about 0.5 ms at 250 kbit/s) and the
+    adapter's latency. A message whose cycle time is shorter than the plant step has a frame on every
+    step; the frames of one step carry that step's sample, so the newest is the one decoded.
+
+    An LVDT the preset does not put on CAN (on an ADC, say) is not this link's: it is wired to the
+    computer and read each cycle, as the direct sim reads it, so :meth:`read` gives no age for it and
+    the backend's direct reading (age 0) stands. Refusing such a preset would refuse a machine the rig
+    emulates (its CAN module and its ADC side by side) for no gain: what the link models, the frames'
+    sampling and holding, applies only to what goes over CAN.
 
     Parameters
     ----------
@@ -156,21 +174,32 @@ class HeldReadings:
         The plant step (s): frames are sampled on its grid, and times are counted in steps.
     fallback_period_s : float
         Sending period of a message whose DBC gives no cycle time (s).
+    supplied : dict
+        The channels the twin gives a sensor module, with their units (channel -> unit,
+        :data:`~subsoil.hardware.sim.TWIN_CHANNEL_UNITS`): a ``can`` channel not among them, or in
+        another unit, is refused (a module would send it as not available for ever, or the twin's
+        value in the wrong unit).
     """
 
-    def __init__(self, settings, *, step_s: float, fallback_period_s: float) -> None:
-        from ...errors import ConfigError  # noqa: PLC0415
-
+    def __init__(self, settings, *, step_s: float, fallback_period_s: float, supplied: dict[str, str]) -> None:
         self.channels = settings.sourced("can")
         if not self.channels:
             raise ConfigError(f"{settings.where}: no channel comes from 'can', so a CAN sensor link carries nothing")
+        for c in self.channels:
+            if c.name not in supplied:
+                gives = ", ".join(f"{name} in {unit}" for name, unit in supplied.items())
+                raise ConfigError(f"{settings.where}: 'channels.{c.name}': the twin gives a sensor module no {c.name} "
+                                  f"(it gives {gives}), so the CAN sensor link cannot carry it")
+            if c.unit != supplied[c.name]:
+                raise ConfigError(f"{settings.where}: 'channels.{c.name}.unit': the twin gives a sensor module "
+                                  f"{c.name} in {supplied[c.name]}, not {c.unit}, so the CAN sensor link cannot carry it")
         db = settings.load_dbc()
         self.step_s = float(step_s)
         self._now_s = 0.0
-        self.decoder = CanSensorModule(db, self.channels, clock=lambda: self._now_s)
-        self.carried: dict[str, list] = {}  # message name -> [(signal, channel)]
-        for c in self.channels:
-            self.carried.setdefault(c.can_message, []).append((c.can_signal, c))
+        self.decoder = CanSensorReader(db, self.channels, clock=lambda: self._now_s)
+        self._judge = ChannelJudge(self.channels)
+        self.carries_lvdt = any(c.name == "lvdt" for c in self.channels)
+        self.carried = channels_by_message(self.channels)  # message name -> [(signal, channel)]
         self.messages = {name: db.get_message_by_name(name) for name in self.carried}
         self.period_s = {name: message_period_s(m, fallback_period_s) for name, m in self.messages.items()}
         # each period in plant steps as an exact fraction: frame j's step is floor(j * ratio), no rounding drift
@@ -201,16 +230,16 @@ class HeldReadings:
             k = self.frame_step(name, self._next[name])
             if k < step:
                 raise RuntimeError(f"{name}: frame of step {k} skipped (sending step {step})")  # a caller's bug
-            if k == step:
-                self.decoder.on_message(encode_frame(message, self.carried[name], values))
+            if k > step:
+                continue
+            while self.frame_step(name, self._next[name]) == step:  # more than one when sent faster than the steps
                 self._next[name] += 1
                 self.sent += 1
+            self.decoder.on_message(encode_frame(message, self.carried[name], values))
 
-    def read(self, step: int) -> tuple[dict, list, float]:
+    def read(self, step: int) -> tuple[dict, list, float | None]:
         """At plant ``step``: ``({SensorFrame field: value}, [(channel, why faulty)], age of the newest
-        good LVDT reading in s)`` from the newest frames sent."""
-        from .composite import judge_channels  # noqa: PLC0415
-
+        good LVDT reading in s)`` from the newest frames sent; the age is None when the LVDT is not on CAN."""
         now = step * self.step_s
-        values, faults, lvdt_t = judge_channels(self.channels, self.decoder.latest(), now)
-        return values, faults, now - lvdt_t
+        values, faults, age = self._judge.judge(self.decoder.latest(), now)
+        return values, faults, (age if self.carries_lvdt else None)

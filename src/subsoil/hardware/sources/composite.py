@@ -20,7 +20,9 @@ the speed is NaN then. The sentences themselves always pass through to the log: 
 fix itself.
 
 ``t_s`` is the source's clock since it was opened; ``age_s`` the age of the newest good LVDT reading
-(the watchdog's input), infinite before the first.
+(the watchdog's input), infinite before the first. :class:`ChannelJudge` keeps that reading's time from
+cycle to cycle, so a cycle whose LVDT reading is bad (not available, a failed read) leaves the age
+counting from the last good one; the sim's CAN sensor link judges its channels with it too.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from ...runlog.gnss import FIX_QUALITY
 from ..backend import SensorFrame
 from .reading import Reading
 
-__all__ = ["ChannelSensors", "open_sensor_source", "judge", "judge_channels"]
+__all__ = ["ChannelSensors", "ChannelJudge", "open_sensor_source", "judge", "judge_channels"]
 
 
 def judge(channel, reading: Reading | None, now: float) -> tuple[float, str | None]:
@@ -74,6 +76,29 @@ def judge_channels(channels, latest: dict[str, Reading], now: float) -> tuple[di
     return values, faults, lvdt_t
 
 
+class ChannelJudge:
+    """The channels of a preset judged cycle after cycle (:func:`judge_channels`), with the watchdog's
+    age: the time of the newest good LVDT reading is kept across cycles (a bad reading does not reset
+    it), so the age counts from the last good one and is infinite only before the first.
+
+    Parameters
+    ----------
+    channels : sequence of ChannelSettings
+        The channels judged; the LVDT among them.
+    """
+
+    def __init__(self, channels) -> None:
+        self.channels = tuple(channels)
+        self._lvdt_t = -math.inf  # when the newest good LVDT reading arrived
+
+    def judge(self, latest: dict[str, Reading], now: float) -> tuple[dict, list, float]:
+        """``({SensorFrame field: value}, [(channel, why faulty)], age of the newest good LVDT reading
+        in s)`` of the ``latest`` readings at ``now``."""
+        values, faults, lvdt_t = judge_channels(self.channels, latest, now)
+        self._lvdt_t = max(self._lvdt_t, lvdt_t)
+        return values, faults, now - self._lvdt_t
+
+
 class ChannelSensors:
     """The sensor source assembled from channel sources.
 
@@ -82,7 +107,7 @@ class ChannelSensors:
     settings : SensorsSettings
     sources : sequence
         Hardware sources of channel readings: objects with ``latest() -> {channel: Reading}`` and
-        ``close()`` (:class:`~.can_module.CanSensorModule`, :class:`~.iio.IioAdcSource`).
+        ``close()`` (:class:`~.can_module.CanSensorReader`, :class:`~.iio.IioAdcSource`).
     gnss : GnssReceiver, optional
     clock : callable
         Monotonic seconds, the same clock the sources stamp their readings with.
@@ -95,7 +120,7 @@ class ChannelSensors:
         self.settings, self.sources, self.gnss, self.clock = settings, tuple(sources), gnss, clock
         self._owned = tuple(owned)
         self._t0 = clock()
-        self._lvdt_t = -math.inf  # when the newest good LVDT reading arrived
+        self._judge = ChannelJudge(settings.channels)
         self._closed = False
 
     def _gnss_part(self, now: float) -> tuple[dict, tuple[str, str] | None]:
@@ -133,15 +158,14 @@ class ChannelSensors:
         for src in self.sources:
             latest.update(src.latest())
         now = self.clock()  # after the reads: the frame's time is when its readings were in
-        values, faults, lvdt_t = judge_channels(self.settings.channels, latest, now)
+        values, faults, age = self._judge.judge(latest, now)
         values.setdefault("lvdt_v", math.nan)
-        self._lvdt_t = max(self._lvdt_t, lvdt_t)
         if self.gnss is not None:
             extra, fault = self._gnss_part(now)
             values.update(extra)
             if fault is not None:
                 faults.append(fault)
-        return SensorFrame(t_s=now - self._t0, age_s=now - self._lvdt_t, channel_faults=tuple(faults), **values)
+        return SensorFrame(t_s=now - self._t0, age_s=age, channel_faults=tuple(faults), **values)
 
     def close(self) -> None:
         """Stop the readers and release what the source opened (idempotent)."""
@@ -177,7 +201,7 @@ def open_sensor_source(settings, *, can_bus=None, clock: Callable[[], float] = t
     one-line :class:`~subsoil.errors.HardwareError`; whatever was opened before is closed again.
     """
     from ..isobus import open_bus  # noqa: PLC0415
-    from .can_module import CanSensorModule  # noqa: PLC0415
+    from .can_module import CanSensorReader  # noqa: PLC0415
     from .gnss import open_gnss  # noqa: PLC0415
     from .iio import IioAdcSource  # noqa: PLC0415
 
@@ -191,7 +215,7 @@ def open_sensor_source(settings, *, can_bus=None, clock: Callable[[], float] = t
                 c = settings.can
                 bus = open_bus(c.interface, c.channel, bitrate=c.bitrate)
                 owned.append(bus)
-            sources.append(CanSensorModule(settings.load_dbc(), settings.sourced("can"), bus=bus, clock=clock))
+            sources.append(CanSensorReader(settings.load_dbc(), settings.sourced("can"), bus=bus, clock=clock))
         if settings.gnss is not None:
             gnss = open_gnss(settings.gnss, clock=clock)
     except BaseException:

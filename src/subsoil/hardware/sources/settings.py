@@ -25,7 +25,9 @@ hitch_position % or V   the hitch's position sensor
 A channel table is checked with a schema made for its unit, so every number must carry the channel's
 unit (``min``, ``max``, ``offset``) or the unit of the calibration (``gain`` in channel unit per raw
 unit: the raw unit is V for an IIO input and the DBC signal's unit for CAN). A channel's ``unit`` that
-is not the channel's is a one-line error; so is a DBC message or signal the DBC does not have.
+is not the channel's is a one-line error; so is a DBC message or signal the DBC does not have, a signed
+DBC signal (only unsigned ones, whose all ones is J1939's "not available", are read and sent) and a
+``gain`` of 0.
 """
 
 from __future__ import annotations
@@ -332,6 +334,11 @@ def _raw_unit(head: _ChannelHead, table: dict, name: str, where: str, db) -> str
         names = ", ".join(s.name for s in message.signals)
         raise ConfigError(f"{where}: 'channels.{name}.can_signal': message '{msg_name}' has no signal "
                           f"'{sig_name}' (it has {names})") from None
+    if signal.is_signed:
+        # all ones, the J1939 "not available" both sides rely on, is -1 in a signed signal: a module
+        # could not send a missing value and a reader would take it for a reading
+        raise ConfigError(f"{where}: 'channels.{name}.can_signal': {msg_name}.{sig_name} is signed; only unsigned "
+                          f"signals are read (SAE J1939: all ones is 'not available')")
     return signal.unit or "1"
 
 
@@ -352,6 +359,8 @@ def _channel(name: str, table, where: str, db) -> ChannelSettings:
     linear, poly = math.isfinite(c.gain), bool(c.coefficients)
     if linear == poly:
         raise ConfigError(f"{where}: '{section}' needs one calibration: 'gain' (and 'offset') or 'coefficients'")
+    if c.gain == 0.0:
+        raise ConfigError(f"{where}: '{section}.gain' must not be 0 (the reading would not follow its signal)")
     if not c.min < c.max:
         raise ConfigError(f"{where}: '{section}' needs min < max, got {c.min:g}, {c.max:g} {head.unit}")
     if c.source == "iio" and (c.iio_channel < 0 or c.can_message or c.can_signal):

@@ -153,7 +153,8 @@ def test_smoothed_variance_never_exceeds_filtered():
 
 def test_batch_fields_and_a_skipped_reading():
     """Fields of a batch are smoothed each with its own readings; a NaN reading is skipped for its field
-    as the filter skips it (that field's estimate is the one conditioned without it)."""
+    as the filter skips it, the batch's covariance then not taking the reading (that field's estimate is
+    the one conditioned without it, the other field's pessimistic until the next reading)."""
     model = two_state()
     N = 20
     rng = np.random.default_rng(21)
@@ -164,11 +165,14 @@ def test_batch_fields_and_a_skipped_reading():
     out = smooth(model, readings, u, 6)
     m, _ = conditioned(model, ys[0], u, N - 1 if 6 + 4 >= N else 4 + 6)
     assert out.depth_m[0, 4] == pytest.approx(m[4], abs=1e-10)
-    # field 1's wheel reading at sample 7 is lost: the other field shares the covariance, as the filter's
+    # field 1's wheel reading at sample 7 is lost: field 1 smoothed in the batch is field 1 smoothed
+    # alone without that reading, and field 0 shares the covariance that did not take it
     readings[7] = dict(readings[7], wheel=np.array([ys[0]["wheel"][7], np.nan]))
     lost = smooth(model, readings, u, 6)
-    assert lost.depth_m[0, 7] == pytest.approx(out.depth_m[0, 7], abs=1e-12)
+    alone = smooth(model, [{name: v[1:] for name, v in r.items()} for r in readings], u, 6)
+    np.testing.assert_allclose(lost.depth_m[1], alone.depth_m[0], rtol=0, atol=1e-12)
     assert lost.depth_m[1, 7] != pytest.approx(out.depth_m[1, 7], abs=1e-6)
+    assert lost.depth_m[0, 7] != pytest.approx(out.depth_m[0, 7], abs=1e-9)
 
 
 def test_filter_untouched_by_its_smoother():

@@ -14,9 +14,13 @@ other anti-windup: its state never runs away from what the machine does.
 The covariance ``P`` does not depend on the readings, so it is one matrix for the whole batch. A gated
 row (the ultrasonic, one-sided as :mod:`subsoil.sensors.fusion` does: an early echo off a stalk only
 ever makes the depth read deeper) moves the estimate only of the fields whose innovation passes
-``-low sqrt(S) <= nu <= high sqrt(S)``; ``P`` takes the update if any field used it, which makes a
-rejected field's variance a little optimistic until the next accepted reading. A non-finite reading
-is skipped for its field the same way. The offsets of the IMU's pitch and the GNSS altitude are set
+``-low sqrt(S) <= nu <= high sqrt(S)``; ``P`` takes the update only if every field used it, which
+makes the variance of a field that used it a little pessimistic until the next reading all use (with
+one field, the machine's case, ``P`` is that field's exactly). The earlier rule, ``P`` updated if any
+field used the reading, made a rejected field's variance optimistic, and with the wheel's error as a
+moving average some fields whose echoes the gate kept rejecting diverged (field B, 20 fields, the
+ultrasonic among the inputs: the estimate's error 118 m sd). A non-finite reading is skipped for its
+field the same way. The offsets of the IMU's pitch and the GNSS altitude are set
 from their first reading (they absorb the start's static pitch and the datum).
 
 A ``smoother`` (:class:`~subsoil.estimation.smoother.FixedLagSmoother`) attached to the filter is told
@@ -93,6 +97,8 @@ class TineEstimator:
             return
         k = pc / s
         self.x += np.where(use, nu, 0.0)[:, None] * k[None, :]
+        if not use.all():
+            return  # the batch's P keeps what a field that did not use the reading has (module docstring)
         self.P = self.P - np.outer(k, pc)
         self.P = 0.5 * (self.P + self.P.T)
 

@@ -112,6 +112,8 @@ class FixedLagSmoother:
         q = self._s @ row.c
         g = q / s
         self._m += np.where(use, nu, 0.0)[:, None] * g[None, :]
+        if not use.all():  # as the filter: the covariances only take a reading every field used
+            return
         self._v = self._v - q * q / s
         self._s = self._s - np.outer(g, pc)
 

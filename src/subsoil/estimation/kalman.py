@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import sparse
+from scipy.linalg import blas
 
 from ..errors import DataError
 from .model import TineModel
@@ -60,6 +61,7 @@ class TineEstimator:
         """Back to the start: every deviation zero, prior covariance ``P0``."""
         self.x = np.zeros((self.batch, self.model.n))
         self.P = self.model.P0.copy()
+        self._asymmetric = False
         self._started = False
         self.innovations: dict[str, list[np.ndarray]] = {}
 
@@ -74,6 +76,9 @@ class TineEstimator:
             y = np.asarray(value, float).reshape(self.batch, -1)
             for j, row in enumerate(m.rows[name]):
                 self._update_row(row, y[:, j])
+        if self._asymmetric:  # the rank-one updates' round-off, taken out once per sample
+            self.P = 0.5 * (self.P + self.P.T)
+            self._asymmetric = False
         self._started = True
 
     def _update_row(self, row, y: np.ndarray) -> None:
@@ -99,8 +104,10 @@ class TineEstimator:
         self.x += np.where(use, nu, 0.0)[:, None] * k[None, :]
         if not use.all():
             return  # the batch's P keeps what a field that did not use the reading has (module docstring)
-        self.P = self.P - np.outer(k, pc)
-        self.P = 0.5 * (self.P + self.P.T)
+        # P - k pc' = P - pc pc' / s, in place: BLAS's rank-one update of P's transpose (Fortran order
+        # of a C-ordered P; a P in Fortran order is copied once and kept in that order)
+        self.P = blas.dger(-1.0 / s, pc, pc, a=self.P.T, overwrite_a=True).T
+        self._asymmetric = True
 
     def predict(self, command_v: np.ndarray | float) -> None:
         """One control sample ahead with the command the hitch receives (V, absolute)."""

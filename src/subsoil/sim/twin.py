@@ -333,8 +333,9 @@ class Twin:
         states = self.state if states is None else states
         return (self._y0 + self.machine.wheel_sensor.frame_to_tine_tip) + states @ self._frame_rows[sensor]
 
-    def _depth(self, ex: np.ndarray) -> np.ndarray:
-        return ex[_SOIL] - (self._y0 + self.state @ self._y_row)
+    def _depth(self, ex: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
+        """The tine's depth under the soil of ``ex`` with the machine at ``state`` (default now)."""
+        return ex[_SOIL] - (self._y0 + (self.state if state is None else state) @ self._y_row)
 
     def depth_true(self) -> np.ndarray:
         """True working depth of the tine now (m)."""
@@ -444,7 +445,7 @@ class Twin:
                 self._sense(j0 + 1 + done, states[1 + done:1 + s])
                 done = s
             ex = self._ex[:, :, j0 + s]
-            depth = ex[_SOIL] - (self._y0 + states[s] @ self._y_row)
+            depth = self._depth(ex, states[s])
             samples.append(self._readings(ex, depth, self._draught(ex, depth), k=self.k + s, state=states[s]))
         if done < steps:
             self._sense(j0 + 1 + done, states[1 + done:])

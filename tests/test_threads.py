@@ -130,3 +130,15 @@ def test_run_tasks_on_one_thread_runs_in_order_here():
     tasks = {n: (lambda n=n: order.append(n) or threading.get_ident()) for n in "xyz"}
     out = threads.run_tasks(tasks, threads=1)
     assert order == ["x", "y", "z"] and set(out.values()) == {threading.get_ident()}
+
+
+def test_map_on_keeps_the_items_order_on_fewer_threads_than_items():
+    seen = set()
+
+    def work(i):
+        seen.add(threading.get_ident())
+        return i * i
+
+    assert threads.map_on(work, range(50), threads=3) == [i * i for i in range(50)]
+    assert 1 <= len(seen) <= 3
+    assert threads.map_on(work, [], threads=4) == []

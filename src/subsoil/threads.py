@@ -13,7 +13,7 @@ from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
-__all__ = ["cpus", "share", "row_blocks", "on_threads", "run_tasks"]
+__all__ = ["cpus", "share", "row_blocks", "map_on", "on_threads", "run_tasks"]
 
 T = TypeVar("T")
 
@@ -49,18 +49,22 @@ def row_blocks(rows: int, least_per_thread: int, threads: int | None = None) -> 
     return list(zip(cut[:-1], cut[1:]))
 
 
+def map_on(work: Callable[[object], T], items, threads: int) -> list[T]:
+    """``work(item)`` for each of ``items``, results in their order, on up to ``threads`` threads (1:
+    in this thread, in order); an item's exception is raised here."""
+    items = list(items)
+    threads = max(1, min(int(threads), len(items)))
+    if threads < 2:
+        return [work(item) for item in items]
+    with ThreadPoolExecutor(threads) as pool:
+        return list(pool.map(work, items))
+
+
 def on_threads(work: Callable[[int, int], T], blocks: list[tuple[int, int]]) -> list[T]:
     """``work(start, stop)`` for each block, in order; on one thread per block when there are several."""
-    if len(blocks) < 2:
-        return [work(a, b) for a, b in blocks]
-    with ThreadPoolExecutor(len(blocks)) as pool:
-        return list(pool.map(lambda block: work(*block), blocks))
+    return map_on(lambda block: work(*block), blocks, len(blocks))
 
 
 def run_tasks(tasks: Mapping[str, Callable[[], T]], threads: int) -> dict[str, T]:
     """Each task's result by name; on up to ``threads`` threads (1: in this thread, in order)."""
-    threads = max(1, min(int(threads), len(tasks)))
-    if threads < 2:
-        return {name: task() for name, task in tasks.items()}
-    with ThreadPoolExecutor(threads) as pool:
-        return dict(zip(tasks, pool.map(lambda task: task(), tasks.values())))
+    return dict(zip(tasks, map_on(lambda task: task(), tasks.values(), threads)))

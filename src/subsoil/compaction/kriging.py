@@ -41,7 +41,6 @@ weighting is used instead, with a warning, and the variance band is NaN.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import gstools as gs
@@ -50,7 +49,7 @@ from scipy.spatial import cKDTree
 
 from ..config import param
 from ..errors import DataError
-from ..threads import cpus
+from ..threads import cpus, map_on
 
 __all__ = ["KrigingParams", "Variogram", "fit_variogram", "krige_points", "MapGrid", "grid_axes", "krige_grid",
            "idw_points", "default_workers"]
@@ -195,14 +194,7 @@ def krige_points(x_m, y_m, values, targets_x, targets_y, model: gs.CovModel, nei
         est[rows] = np.einsum("mk,mk->m", lam, z[nb])
         var[rows] = c0 - np.einsum("mk,mk->m", lam, b[:, :k]) - mu
 
-    starts = range(0, use.size, _BLOCK)
-    threads = min(default_workers() if workers is None else max(1, int(workers)), len(starts))
-    if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            list(pool.map(solve, starts))  # list(): a block's exception is raised here
-    else:
-        for start in starts:
-            solve(start)
+    map_on(solve, range(0, use.size, _BLOCK), default_workers() if workers is None else max(1, int(workers)))
     return est, np.maximum(var, 0.0)
 
 

@@ -105,7 +105,7 @@ def test_markdown_links_resolve():
 
 
 @pytest.mark.parametrize("page", ["hitch-and-tractor", "terrain-and-sensors", "identification", "design",
-                                  "compaction", "field-trials"])
+                                  "compaction", "field-trials", "true-depth"])
 def test_theory_pages_cite_their_references(page):
     # scipy's '.. [n]' style: every reference listed is cited in the text, every citation is listed
     text = (DOCS / "theory" / f"{page}.md").read_text(encoding="utf-8")

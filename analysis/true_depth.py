@@ -32,7 +32,7 @@ import numpy as np
 
 from subsoil.controllers.factory import from_json
 from subsoil.controllers.lqg import OnEstimate
-from subsoil.design.bound_curve import bound_curve
+from subsoil.design.bound_curve import bound_curve, controller_point
 from subsoil.design.for_machine import design_for_machine
 from subsoil.design.lqg import design_lqg
 from subsoil.estimation.model import tine_model
@@ -82,10 +82,9 @@ def run_config(machine, settings, est, field, speed, length, kind, sensors, *, r
                     settings=settings, estimation=est)
     p, tail = res.passes, split_tail_s(settings.band_split)
     k0, k1 = int(settings.settle_time * p.fs), p.t_s.size - int(tail * p.fs)
-    speed_tool = machine.hitch.height_per_volt * np.diff(p.hitch_position_v[:, k0:k1], axis=1) * p.fs
+    speed_ms, var = controller_point(p, machine, settings.settle_time, tail)
     out = {"true": np.median(res.true.range_m), "measured": np.median(res.measured.range_m),
-           "low": np.median(res.true.range_low_m), "speed_ms": float(np.mean(speed_tool**2)),
-           "var": float(np.mean(np.var(p.depth_true_m[:, k0:k1], axis=1)))}
+           "low": np.median(res.true.range_low_m), "speed_ms": speed_ms, "var": var}
     if res.estimate_m is not None:
         out.update(honesty(res, loop, k0, k1))
     return out
@@ -113,15 +112,12 @@ def white_share(nu) -> float:
     return float(np.mean([ljung_box(nu[:, i], 20)[1] > 0.01 for i in range(nu.shape[1])]))
 
 
-def curve_cell(speeds, variances, r) -> str:
+def curve_cell(curve, r, *, ceiling: bool = False) -> str:
     """A curve's depth sd (mm) at the point's activity and the point's sd over it; beyond the curve's
     most active end (the model's LQG is never that active), the end's sd and the ratio to it."""
-    order = np.argsort(speeds)
-    lx, ly = np.log(speeds[order]), np.log(variances[order])
-    x = np.log(r["speed_ms"])
-    where = "" if lx[0] <= x <= lx[-1] else ("beyond its end: " if x > lx[-1] else "below its end: ")
-    sd = np.sqrt(np.exp(np.interp(x, lx, ly)))
-    return f"{where}{1e3 * sd:.2f} ({np.sqrt(r['var']) / sd:.2f})"
+    c = curve.ratio(r["speed_ms"], r["var"], ceiling=ceiling)
+    where = "" if c["where"] == "on" else ("beyond its end: " if c["where"].startswith("beyond") else "below its end: ")
+    return f"{where}{1e3 * c['curve_sd_m']:.2f} ({c['ratio']:.2f})"
 
 
 def identify(machine, settings, trials, runs: int, seed: int) -> None:
@@ -192,8 +188,7 @@ def main() -> None:
         for label, kind, sensors in configs:
             r = run_config(machine, settings, est, field, trial.speed_m_s, trial.length_m, kind, sensors,
                            runs=args.runs, seed=seed)
-            cells = [curve_cell(speeds, variances, r) for speeds, variances in
-                     ((curve.lqg_speed_ms, curve.lqg_depth_var), (curve.ceiling_speed_ms, curve.ceiling_depth_var))]
+            cells = [curve_cell(curve, r, ceiling=ceiling) for ceiling in (False, True)]
             extra = (f"{100 * r['coverage']:.0f} %, {1e3 * r['error_sd']:.2f} / {1e3 * r['reported_sd']:.2f}, "
                      f"{100 * r['white']:.0f} % (sd {r['nu_sd']:.2f}, lag 1 {r['nu_lag1']:.2f}, median Q {r['q']:.0f})"
                      + ("" if "imu_white" not in r else

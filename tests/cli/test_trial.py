@@ -50,3 +50,16 @@ def test_identified_model_feeds_a_trial(capsys, tmp_path):
 def test_missing_plant_file(capsys, tmp_path):
     assert main(["trial", "--controller", "p", "--plant", str(tmp_path / "nope.json")]) == 2
     assert "no such model file" in capsys.readouterr().err
+
+
+def test_trial_bound_sets_the_controller_against_the_curve(capsys):
+    assert main(["trial", "--field", "field-b", "--speed", "1.6667", "--length", "30", "--runs", "1",
+                 "--controller", "pidf", "--seed", "3", "--bound", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    b = obj["bound"]
+    assert b["sensors"] == ["wheel", "hitch", "imu"]  # the estimation preset's inputs
+    assert b["ratio"] == pytest.approx(b["depth_sd_m"] / b["curve_sd_m"], rel=1e-12)
+    # the PIDF on the wheel spends valve for more depth variation than the LQG would, and the ceiling
+    # of preview lies below the curve
+    assert b["ratio"] > 1 and b["ceiling_sd_m"] < b["curve_sd_m"] and b["ceiling_ratio"] > b["ratio"]
+    assert b["where"] in ("on", "beyond its most active end", "below its least active end")

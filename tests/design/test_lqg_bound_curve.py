@@ -35,3 +35,41 @@ def test_interpolation_is_exact_at_the_swept_points_and_bounded(curve):
     assert curve.lqg_at(curve.lqg_speed_ms[2]) == pytest.approx(curve.lqg_depth_var[2], rel=1e-9)
     with pytest.raises(DataError, match="lies outside the LQG curve"):
         curve.lqg_at(10 * curve.lqg_speed_ms.max())
+
+
+def test_a_point_on_the_curve_has_ratio_one_and_twice_its_sd_two(curve):
+    s, v = curve.lqg_speed_ms[2], curve.lqg_depth_var[2]
+    on = curve.ratio(s, v)
+    assert on["where"] == "on" and on["ratio"] == pytest.approx(1.0, rel=1e-9)
+    assert on["curve_sd_m"] == pytest.approx(np.sqrt(v), rel=1e-9)
+    assert curve.ratio(s, 4 * v)["ratio"] == pytest.approx(2.0, rel=1e-9)
+
+
+def test_a_point_beyond_the_curve_is_set_against_its_end_and_says_so(curve):
+    most = int(np.argmax(curve.lqg_speed_ms))
+    beyond = curve.ratio(3 * curve.lqg_speed_ms[most], curve.lqg_depth_var[most])
+    assert beyond["where"] == "beyond its most active end" and beyond["ratio"] == pytest.approx(1.0, rel=1e-9)
+    least = int(np.argmin(curve.lqg_speed_ms))
+    below = curve.ratio(curve.lqg_speed_ms[least] / 3, curve.lqg_depth_var[least], ceiling=False)
+    assert below["where"] == "below its least active end"
+    with pytest.raises(DataError, match="positive activity"):
+        curve.ratio(0.0, 1e-6)
+
+
+def test_a_controllers_point_is_its_tool_speed_and_true_depth_variance():
+    from types import SimpleNamespace
+
+    from subsoil.design.bound_curve import controller_point
+
+    machine = load_machine()
+    fs, n = 30.0, 600
+    t = np.arange(n) / fs
+    kh = machine.hitch.height_per_volt
+    # the hitch's position ramps at 0.1 V/s (tool speed 0.1 kh m/s); the depth a sine of amplitude 2 mm
+    passes = SimpleNamespace(fs=fs, t_s=t, hitch_position_v=np.tile(5.0 + 0.1 * t, (2, 1)),
+                             depth_true_m=np.tile(0.15 + 0.002 * np.sin(2 * np.pi * 0.5 * t), (2, 1)))
+    speed_ms, var = controller_point(passes, machine, settle_s=2.0, tail_s=2.0)
+    assert speed_ms == pytest.approx((0.1 * kh) ** 2, rel=1e-9)
+    assert var == pytest.approx(0.002**2 / 2, rel=1e-3)  # whole periods of the sine: its variance
+    with pytest.raises(DataError, match="too short"):
+        controller_point(passes, machine, settle_s=19.0, tail_s=1.0)

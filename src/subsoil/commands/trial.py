@@ -21,6 +21,11 @@ def register(sub) -> None:
     p.add_argument("--plot", type=figure_file, metavar="FILE.png", help="figure of one pass with the band split")
     p.add_argument("--force", action="store_true",
                    help="run a controller JSON even when its loop around this machine's hitch is unstable")
+    p.add_argument("--bound", action="store_true",
+                   help="also set the controller against the bound that respects the hitch: the lowest true-depth "
+                        "sd any causal controller reaches at its valve activity with the estimation preset's "
+                        "sensors, on the estimator's model (the LQG swept over its speed weight: seconds on "
+                        "field B, about a minute on field A)")
     add_preset(p)
     add_json(p)
     p.set_defaults(func=run)
@@ -92,6 +97,13 @@ def run(args) -> int:
            "seed": result.seed}
     text = format_summary(summary, f"trial: {args.field}, {args.speed:g} m/s, {args.length:g} m, controller {label}, "
                                    f"sensor {args.sensor}, {obj['runs']} fields, seed {result.seed}")
+    if args.bound:
+        obj["bound"] = _against_the_bound(args, machine, field, settings, result.passes)
+        b = obj["bound"]
+        text += (f"\nbound: valve activity {1e3 * b['tool_speed_rms_m_s']:.1f} mm/s rms, true depth sd "
+                 f"{1e3 * b['depth_sd_m']:.2f} mm; the curve {1e3 * b['curve_sd_m']:.2f} mm there ({b['where']}): "
+                 f"ratio {b['ratio']:.2f}; the ceiling of preview {1e3 * b['ceiling_sd_m']:.2f} mm (ratio "
+                 f"{b['ceiling_ratio']:.2f}); sensors {', '.join(b['sensors'])}")
     if args.plot:
         from ..report.figures import pass_figure
 
@@ -100,3 +112,21 @@ def run(args) -> int:
         text += f"\nfigure: {args.plot}"
     emit(args, obj, text)
     return 0
+
+
+def _against_the_bound(args, machine, field, settings, passes) -> dict:
+    """The controller's point (valve activity, true-depth variance) against the bound curve."""
+    from ..design.bound_curve import bound_curve, controller_point
+    from ..estimation.settings import load_estimation
+    from ..sim.metrics import split_tail_s
+
+    est = load_estimation(field=args.field)
+    progress(args, "bound: the LQG swept over its speed weight on the estimator's model ...")
+    curve = bound_curve(machine, field, speed_m_s=args.speed, fs=settings.control_rate,
+                        setpoint_m=settings.setpoint_depth, sensors=est.inputs,
+                        computation_delay=settings.computation_delay, estimation=est)
+    speed_ms, var = controller_point(passes, machine, settings.settle_time, split_tail_s(settings.band_split))
+    lqg, ceiling = curve.ratio(speed_ms, var), curve.ratio(speed_ms, var, ceiling=True)
+    return {"tool_speed_rms_m_s": speed_ms ** 0.5, "depth_sd_m": var ** 0.5, "curve_sd_m": lqg["curve_sd_m"],
+            "ratio": lqg["ratio"], "where": lqg["where"], "ceiling_sd_m": ceiling["curve_sd_m"],
+            "ceiling_ratio": ceiling["ratio"], "sensors": list(curve.sensors)}

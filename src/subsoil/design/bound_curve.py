@@ -33,7 +33,7 @@ from ..machine import Machine
 from ..plant.field import FieldParams
 from .lqg import _kalman_gain, full_information_statistics, lqg_gain, lqg_statistics
 
-__all__ = ["BoundCurve", "bound_curve"]
+__all__ = ["BoundCurve", "bound_curve", "controller_point"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,30 @@ class BoundCurve:
     def ceiling_at(self, speed_ms: float) -> float:
         """The same on the ceiling of preview."""
         return _at(self.ceiling_speed_ms, self.ceiling_depth_var, speed_ms, "the ceiling of preview")
+
+    def ratio(self, speed_ms: float, depth_var: float, *, ceiling: bool = False) -> dict:
+        """A controller's point (mean square tool speed m^2/s^2, true-depth variance m^2) against the
+        curve (or the ceiling): the curve's depth sd at the point's activity and the point's sd over it.
+        A point more active than the curve's most active end (or less than its least) is set against
+        that end, and ``where`` says so."""
+        xs, ys = (self.ceiling_speed_ms, self.ceiling_depth_var) if ceiling else (self.lqg_speed_ms, self.lqg_depth_var)
+        if not (math.isfinite(speed_ms) and speed_ms > 0 and math.isfinite(depth_var) and depth_var >= 0):
+            raise DataError(f"a controller's point needs a positive activity and a variance, got {speed_ms!r}, {depth_var!r}")
+        x = min(max(speed_ms, float(xs.min())), float(xs.max()))
+        where = "on" if x == speed_ms else ("beyond its most active end" if speed_ms > x else "below its least active end")
+        curve_sd = math.sqrt(_at(xs, ys, x, "the curve"))
+        return {"curve_sd_m": curve_sd, "ratio": math.sqrt(depth_var) / curve_sd, "where": where}
+
+
+def controller_point(passes, machine: Machine, settle_s: float, tail_s: float) -> tuple[float, float]:
+    """A controller's point from its passes (:class:`~subsoil.sim.closed_loop.PassResult`): the mean
+    square tool speed the hitch made (m^2/s^2, from its position record) and the mean over the fields of
+    the true depth's variance (m^2), after ``settle_s`` and before the last ``tail_s`` seconds."""
+    k0, k1 = int(settle_s * passes.fs), passes.t_s.size - int(tail_s * passes.fs)
+    if k1 - k0 < 3:
+        raise DataError(f"the passes are too short for a controller's point after {settle_s:g} s of settling")
+    tool = machine.hitch.height_per_volt * np.diff(passes.hitch_position_v[:, k0:k1], axis=1) * passes.fs
+    return float(np.mean(tool**2)), float(np.mean(np.var(passes.depth_true_m[:, k0:k1], axis=1)))
 
 
 def _at(xs: np.ndarray, ys: np.ndarray, x: float, what: str) -> float:

@@ -34,6 +34,7 @@ __all__ = [
     "param",
     "build",
     "read_preset",
+    "suggestion",
     "preset_names",
     "preset_kinds",
     "DEFAULT_PRESETS",
@@ -80,7 +81,8 @@ def param(
     return dataclasses.field(metadata={"subsoil": meta})
 
 
-def _suggest(key: str, known: list[str]) -> str:
+def suggestion(key: str, known: list[str]) -> str:
+    """A message's tail naming the entry of ``known`` nearest a misspelt ``key`` (empty if none is near)."""
     close = difflib.get_close_matches(key, known, n=1)
     return f" (did you mean '{close[0]}'?)" if close else ""
 
@@ -143,13 +145,17 @@ def build(cls: type[T], table: Any, *, where: str, section: str = "") -> T:
     if not isinstance(table, dict):
         raise ConfigError(f"{where}: '{section}' must be a table")
     hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
+    # what a preset may set: the param() fields and the sections; the others (filled in by the loader,
+    # e.g. a field's identified tables) keep their defaults and are unknown keys to a preset
+    fields = {f.name: f for f in dataclasses.fields(cls)
+              if f.metadata.get("subsoil") is not None or dataclasses.is_dataclass(hints[f.name])
+              or f.default is dataclasses.MISSING}
     unknown = sorted(set(table) - set(fields))
     if unknown:
         key = unknown[0]
         # a TOML table that is not a { value = ... } entry is a section: say so, as the file shows it
         what = "section '[{}]'" if isinstance(table[key], dict) and "value" not in table[key] else "key '{}'"
-        raise ConfigError(f"{where}: unknown {what.format(prefix + key)}{_suggest(key, list(fields))}")
+        raise ConfigError(f"{where}: unknown {what.format(prefix + key)}{suggestion(key, list(fields))}")
     values = {}
     for name, f in fields.items():
         key = f"{prefix}{name}"

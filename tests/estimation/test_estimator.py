@@ -125,3 +125,29 @@ def test_offsets_from_the_first_reading_and_the_preview():
     ahead, depth = est.preview()
     assert ahead[0] == 0 and np.allclose(np.diff(ahead), model.dx) and depth.shape == (2, ahead.size)
     np.testing.assert_allclose(depth, 0.15, atol=1e-9)
+
+
+def test_a_reading_takes_its_gain_out_of_the_covariance_and_leaves_the_models_prior_alone():
+    model = _gate_off(_model())
+    prior = model.P0.copy()
+    est = TineEstimator(model, batch=2)  # the first reading updates the prior's copy itself
+    P = est.P.copy()
+    row = model.rows["wheel"][0]
+    pc = P @ row.c
+    s = float(row.c @ pc) + row.r
+    est.update({"wheel": np.array([0.151, 0.149])})
+    want = P - np.outer(pc, pc) / s  # the Kalman update of one scalar row, symmetric
+    np.testing.assert_allclose(est.P, 0.5 * (want + want.T), rtol=0, atol=1e-15 * np.abs(P).max())
+    np.testing.assert_array_equal(est.P, est.P.T)  # symmetrised at the end of the sample
+    np.testing.assert_array_equal(model.P0, prior)  # the in-place update never reaches the prior
+    est.reset()
+    np.testing.assert_array_equal(est.P, prior)
+
+
+def test_the_rear_tyre_in_the_front_track_needs_the_longer_rear_patch():
+    from subsoil.estimation.model import rear_kernel
+
+    k = rear_kernel((0.30, 0.45), 1.0 / 60)  # the shipped tyres: front 0.30 m, rear 0.45 m
+    assert k.sum() == pytest.approx(1.0, abs=0.01)  # a smoothing of the front's part: unit gain at DC
+    with pytest.raises(ModelError, match="needs the rear contact patch longer than the front's"):
+        rear_kernel((0.45, 0.30), 1.0 / 60)

@@ -150,3 +150,55 @@ def test_filter_with_the_error_state_is_white_and_honest_on_its_own_model():
     # pooled over the fields: the sum of their Q is chi^2 with 20 x batch degrees of freedom if white
     q = sum(ljung_box(nu[:, i], 20)[0] for i in range(batch))
     assert chi2.sf(q, 20 * batch) < 1e-6
+
+
+def _default_text() -> str:
+    return (resources.files("subsoil") / "presets" / "estimation" / "default.toml").read_text()
+
+
+def test_the_grounds_weights_keep_their_sum_and_centroid_at_any_spacing_and_move_continuously():
+    from subsoil.estimation.model import wheel_weights
+
+    err = load_estimation(field="field-b").wheel_error
+    k = np.asarray(err.ground_weights)
+    centroid = float(np.dot(np.arange(-1, 2) * err.lag_spacing, k))  # m, the wheel's effective point
+
+    def moments(dx):
+        w = wheel_weights(err, dx)
+        return sum(w.values()), sum(m * dx * v for m, v in w.items()), w
+
+    for factor in (0.3, 0.5, 0.99, 1.0001, 1.01, 1.7, 3.0):
+        total, c, _ = moments(factor * err.lag_spacing)
+        assert total == pytest.approx(k.sum(), rel=1e-12) and c == pytest.approx(centroid, abs=1e-12)
+    # a hair either side of the identification's spacing: the same weights, not a point reading
+    _, _, exact = moments(err.lag_spacing)
+    _, _, above = moments(1.0001 * err.lag_spacing)
+    for m, v in exact.items():
+        assert above.get(m, 0.0) == pytest.approx(v, abs=1e-3)
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    ("ground_weights = { value = [0.0957, 0.858, 0.0453]", "ground_weights = { value = [0.0, 0.0, 0.0]",
+     "'ground_weights' sum to 0"),
+    ("ground_weights = { value = [0.0957, 0.858, 0.0453]", "ground_weights = { value = [1.0, -2.0, 1.0]",
+     "'ground_weights' sum to 0"),
+    ("[wheel_error.field-a]", "[wheel_eror.field-a]", r"unknown section '\[wheel_eror\]' \(did you mean 'wheel_error'\?\)"),
+    ("[estimation]", "[estimation]\nfield = { value = 1, unit = \"\", source = \"assumed\" }", "unknown key 'estimation.field'"),
+])
+def test_an_estimation_preset_that_would_mislead_the_filter_is_refused_in_one_line(tmp_path, old, new, message):
+    text = _default_text()
+    assert old in text
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=message):
+        load_estimation(bad)
+
+
+def test_a_lag_spacing_in_the_wrong_unit_is_refused(tmp_path):
+    text = _default_text()
+    i = text.index("lag_spacing = { value = ") + len("lag_spacing = { value = ")
+    j = text.index(",", i)
+    bad = tmp_path / "mm.toml"
+    bad.write_text(text[:i] + "16.6667" + text[j:])  # millimetres written as metres: 60 000 states
+    with pytest.raises(ConfigError, match=r"lag_spacing'.*must be <= 1"):
+        load_estimation(bad)

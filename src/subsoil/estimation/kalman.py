@@ -104,8 +104,9 @@ class TineEstimator:
         self.x += np.where(use, nu, 0.0)[:, None] * k[None, :]
         if not use.all():
             return  # the batch's P keeps what a field that did not use the reading has (module docstring)
-        # P - k pc' = P - pc pc' / s, in place: BLAS's rank-one update of P's transpose (Fortran order
-        # of a C-ordered P; a P in Fortran order is copied once and kept in that order)
+        # P - k pc' = P - pc pc' / s, in place: BLAS's rank-one update of P's transpose (the Fortran
+        # order of a C-ordered P); a Fortran-ordered P (a prediction's result) is copied once, and its
+        # transpose back is C-ordered, so the next rows update it in place
         self.P = blas.dger(-1.0 / s, pc, pc, a=self.P.T, overwrite_a=True).T
         self._asymmetric = True
 

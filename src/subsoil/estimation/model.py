@@ -85,9 +85,11 @@ meets (:mod:`subsoil.estimation.noise_id`, seed 101). Two forms:
   moving average ``e[k] = sum_(j=0..q) h_j w[k - j]`` of unit white noise, its taps the minimum-phase
   factor of the spectrum ``S(f) = r_0 + 2 sum_j r_j cos(2 pi f j)`` (a finite autocovariance with
   ``S >= 0`` has a factor of ``q + 1`` taps, Fejer-Riesz [2]_), computed by the real cepstrum
-  (:func:`moving_average`) [4]_. The identified sequence is Hann lag-windowed so its spectrum is not
-  negative [5]_; at a spacing other than the identification's it is interpolated in distance (the
-  spectrum then floored at 1e-9 of its peak). The states are the last ``q + 1`` noises, a shift
+  (:func:`moving_average`) [4]_. The identified sequence is Hann lag-windowed [5]_, which tapers its
+  truncation but does not by itself keep its spectrum non-negative, so the spectrum is floored at 1e-9
+  of its peak before it is factored (the shipped tables' minima are positive, 1.1e-8 of the peak on A
+  and 1.8e-6 on B, so the floor does not touch them); at a spacing other than the identification's the
+  sequence is interpolated in distance. The states are the last ``q + 1`` noises, a shift
   register, read with the taps. On field B the error's autocovariance has compact support (a bridged
   clod's bump, ~0.17 m) and its spectrum a deep trough at the sampling's Nyquist frequency, which
   no few first-order lags reproduce: with them the wheel's innovations had lag-1 correlation +0.29.
@@ -356,6 +358,9 @@ def rear_kernel(contact_lengths_m: tuple[float, float], dx_m: float) -> np.ndarr
     ``n = 1 / L_r`` and zero above (the front's part, enveloped over ``L_f``, seen through the rear's
     ``L_r``), by frequency sampling as :func:`tyre_kernel`."""
     front, back = contact_lengths_m
+    if not front < back:  # sinc(n L_f) reaches its null inside the band: the division has no meaning
+        raise ModelError(f"the rear tyre in the front one's track needs the rear contact patch longer than the "
+                         f"front's (front {front:g} m, rear {back:g} m); set rear_tyre_track = \"own\" for this machine")
     reach = max(1, int(round(back / dx_m)))
     n = np.linspace(0.0, 0.5 / dx_m, _FIT_POINTS * 8)
     inside = n * back < 1.0
@@ -447,19 +452,22 @@ def moving_average(error: WheelErrorMA, dx_m: float) -> np.ndarray:
 
 
 def wheel_weights(error: WheelErrorMA, dx_m: float) -> dict[int, float]:
-    """Cell offset -> weight of the ground in the wheel's reading at spacing ``dx_m``: the identified
-    weights as a density in distance, interpolated linearly to these cells (their sum kept)."""
+    """Cell offset -> weight of the ground in the wheel's reading at spacing ``dx_m``: each identified
+    weight, a mass at its distance from the wheel's point, shared between the two cells either side of
+    that distance in proportion to its nearness (so the weights' sum and centroid are kept at any
+    spacing, and they move continuously with it)."""
     k = np.asarray(error.ground_weights, float)
     reach = k.size // 2
     if abs(dx_m - error.lag_spacing) <= 1e-9 * error.lag_spacing:
         return {m - reach: float(w) for m, w in enumerate(k)}
-    span = reach * error.lag_spacing
-    cells = np.arange(-int(math.ceil(span / dx_m)), int(math.ceil(span / dx_m)) + 1)
-    w = np.interp(cells * dx_m, error.lag_spacing * np.arange(-reach, reach + 1), k, left=0.0, right=0.0)
-    if not np.any(w):  # the weights' span lies within one of these cells
-        w = (cells == 0).astype(float)
-    w *= k.sum() / w.sum()
-    return {int(m): float(v) for m, v in zip(cells, w) if v != 0.0}
+    where = error.lag_spacing * np.arange(-reach, reach + 1) / dx_m  # in cells of dx_m
+    low = np.floor(where).astype(int)
+    near = where - low
+    out: dict[int, float] = {}
+    for m, f, w in zip(low, near, k):
+        out[int(m)] = out.get(int(m), 0.0) + float(w) * (1.0 - f)
+        out[int(m) + 1] = out.get(int(m) + 1, 0.0) + float(w) * f
+    return {m: v for m, v in sorted(out.items()) if v != 0.0}
 
 
 def wheel_error_process(error: WheelErrorParams | WheelErrorMA, dx_m: float):

@@ -17,8 +17,10 @@ Where those lags leave the filter's innovations coloured (a clod bridged by the 
 compact support, a spectrum no few lags match near the sampling's Nyquist frequency),
 :func:`fit_wheel_autocovariance` keeps the autocovariance itself, out to ``max_lag_m``: the biased
 estimate (positive semi-definite), the LVDT's white variance taken from lag 0, times a Hann lag window
-so the truncated sequence keeps a non-negative spectrum (Blackman, R. B. and Tukey, J. W. (1958). The
-Measurement of Power Spectra. Dover, New York); the model realises it as a moving average
+that tapers the truncation (Blackman, R. B. and Tukey, J. W. (1958). The Measurement of Power Spectra.
+Dover, New York). Neither step guarantees a non-negative spectrum (the Hann window's own spectrum has
+small negative sidelobes, and taking the white part off lowers it everywhere): where it dips below zero
+the model floors it before factoring it; the model realises it as a moving average
 (:func:`~subsoil.estimation.model.moving_average`).
 """
 

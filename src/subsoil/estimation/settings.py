@@ -15,7 +15,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import build, param, read_preset
+from ..config import build, param, read_preset, suggestion
 from ..errors import ConfigError
 
 __all__ = ["SENSOR_NAMES", "DEPTH_SENSORS", "GROUND_MODELS", "REAR_TYRE_TRACKS", "WheelErrorParams", "WheelErrorMA", "EstimationParams", "LqgParams",
@@ -55,7 +55,7 @@ class WheelErrorMA:
     lag_spacing, ...`` is the identified one (lag-windowed), plus white noise of ``white_sd``."""
 
     autocovariance: tuple[float, ...] = param("m^2", doc="of the correlated part, lag 0 first")
-    lag_spacing: float = param("m", gt=0, doc="distance between its lags (the identification's sampling)")
+    lag_spacing: float = param("m", gt=0, le=1.0, doc="distance between its lags (the identification's sampling)")
     white_sd: float = param("m", gt=0, doc="white part per reading")
     ground_weights: tuple[float, ...] = param("1", doc="of the ground lag_spacing apart about the wheel's point "
                                                        "in its reading, an odd number centred there")
@@ -63,6 +63,9 @@ class WheelErrorMA:
     def __post_init__(self) -> None:
         if len(self.ground_weights) % 2 != 1:
             raise ConfigError("wheel_error: 'ground_weights' needs an odd number of weights, centred on the wheel's point")
+        if not 0.5 <= sum(self.ground_weights) <= 1.5:  # the wheel reads the ground: about all of it
+            raise ConfigError(f"wheel_error: 'ground_weights' sum to {sum(self.ground_weights):g}; the wheel reads "
+                              "the ground under it, so they sum to about 1 (0.5-1.5)")
         acov = self.autocovariance
         if len(acov) < 2 or not acov[0] > 0 or any(abs(c) > acov[0] for c in acov[1:]):
             raise ConfigError("wheel_error: 'autocovariance' needs lag 0 > 0 and at least one more lag, none "
@@ -133,12 +136,19 @@ def _section(cls, name: str, name_or_path: str | Path):
     return build(cls, table[name], where=where, section=name)
 
 
+#: the tables of an estimation preset
+_TABLES = ("estimation", "wheel_error", "lqg")
+
+
 def load_estimation(name_or_path: str | Path = "default", field: str | None = None) -> EstimationParams:
     """Shipped defaults (``presets/estimation/default.toml``) or a user's TOML with ``[estimation]``;
     with ``field`` (a field preset's name) the wheel's error identified on that field, if the preset has
     a ``[wheel_error.<field>]`` table (module docstring)."""
     params = _section(EstimationParams, "estimation", name_or_path)
     table, where = read_preset("estimation", name_or_path)
+    unknown = sorted(set(table) - set(_TABLES))
+    if unknown:  # a misspelt table would leave the wheel's error out without a word
+        raise ConfigError(f"{where}: unknown section '[{unknown[0]}]'{suggestion(unknown[0], list(_TABLES))}")
     errors = table.get("wheel_error", {})
     if not isinstance(errors, dict) or not all(isinstance(v, dict) for v in errors.values()):
         raise ConfigError(f"{where}: 'wheel_error' must hold one table per field preset, [wheel_error.<field>]")

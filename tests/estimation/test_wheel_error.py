@@ -202,3 +202,16 @@ def test_a_lag_spacing_in_the_wrong_unit_is_refused(tmp_path):
     bad.write_text(text[:i] + "16.6667" + text[j:])  # millimetres written as metres: 60 000 states
     with pytest.raises(ConfigError, match=r"lag_spacing'.*must be <= 1"):
         load_estimation(bad)
+
+
+@pytest.mark.parametrize("field", ["field-a", "field-b"])
+def test_the_moving_average_has_the_identified_autocovariance_and_is_minimum_phase(field):
+    from subsoil.estimation.model import moving_average
+
+    err = load_estimation(field=field).wheel_error
+    h = moving_average(err, err.lag_spacing)
+    r = np.asarray(err.autocovariance)
+    got = np.array([h[: h.size - j] @ h[j:] for j in range(r.size)])  # e = h * w: its autocovariance
+    np.testing.assert_allclose(got, r, rtol=0, atol=1e-9 * r[0])
+    # minimum phase: every zero of h(z) inside the unit circle (the causal factor the filter can run)
+    assert np.all(np.abs(np.roots(h)) < 1.0 + 1e-6)

@@ -63,3 +63,11 @@ def test_trial_bound_sets_the_controller_against_the_curve(capsys):
     # of preview lies below the curve
     assert b["ratio"] > 1 and b["ceiling_sd_m"] < b["curve_sd_m"] and b["ceiling_ratio"] > b["ratio"]
     assert b["where"] in ("on", "beyond its most active end", "below its least active end")
+
+
+def test_trial_bound_without_valve_activity_is_one_line_exit_2(capsys):
+    assert main(["trial", "--field", "field-b", "--speed", "1.6667", "--length", "30", "--runs", "1",
+                 "--controller", "none", "--seed", "3", "--bound"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err == "subsoil trial: error: --bound sets a controller's valve activity against the curve; " \
+                  "with --controller none the hitch did not move"

@@ -120,12 +120,15 @@ def _against_the_bound(args, machine, field, settings, passes) -> dict:
     from ..estimation.settings import load_estimation
     from ..sim.metrics import split_tail_s
 
+    speed_ms, var = controller_point(passes, machine, settings.settle_time, split_tail_s(settings.band_split))
+    if not speed_ms > 0:  # checked before the sweep, which takes up to a minute
+        raise DataError(f"--bound sets a controller's valve activity against the curve; with --controller "
+                        f"{args.controller} the hitch did not move")
     est = load_estimation(field=args.field)
     progress(args, "bound: the LQG swept over its speed weight on the estimator's model ...")
     curve = bound_curve(machine, field, speed_m_s=args.speed, fs=settings.control_rate,
                         setpoint_m=settings.setpoint_depth, sensors=est.inputs,
                         computation_delay=settings.computation_delay, estimation=est)
-    speed_ms, var = controller_point(passes, machine, settings.settle_time, split_tail_s(settings.band_split))
     lqg, ceiling = curve.ratio(speed_ms, var), curve.ratio(speed_ms, var, ceiling=True)
     return {"tool_speed_rms_m_s": speed_ms ** 0.5, "depth_sd_m": var ** 0.5, "curve_sd_m": lqg["curve_sd_m"],
             "ratio": lqg["ratio"], "where": lqg["where"], "ceiling_sd_m": ceiling["curve_sd_m"],

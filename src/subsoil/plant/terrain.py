@@ -157,9 +157,8 @@ def synthesise_profiles(
         phase_own = src.rows("uniform", 0.0, 2.0 * np.pi, shape=(n_k.size,))[:, band]
     # a block of fields at a time keeps the spectra's temporaries small (the rows are independent)
     raw = np.empty((min(batch, _SYNTH_BLOCK), 2, n_k.size))
-    # a few fields' transforms do not repay a second worker
-    # the inverse FFTs' threads (default: all CPUs for a large batch; each field's transform is its
-    # own, so the numbers do not depend on them)
+    # the inverse FFTs' threads: all CPUs for a large batch by default (a few fields' transforms do not
+    # repay a second worker); each field's transform is its own, so the numbers do not depend on them
     if workers is None:
         workers = cpus() if batch >= _FIELDS_PER_THREAD else 1
     # the spectra, their lines outside the band zero for every block
